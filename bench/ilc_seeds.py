@@ -84,7 +84,9 @@ def main() -> None:
         for seed in seeds:
             plant = with_quadrants(base_rig.plant, quadrants)
             rig = SimulatedRig(plant, replace(base_rig.config, seed=seed))
-            controller = IterativeLearningController(with_quadrants(model, quadrants), waveform, rate, settings)
+            controller = IterativeLearningController(
+                with_quadrants(model, quadrants), waveform, rate, settings
+            )
             results = run_closed_loop(rig, controller, args.periods)
             mean, peak = error_series(results)
             true = [period_error(r.true_flow_lpm, reference, rate) for r in results]
@@ -104,11 +106,12 @@ def main() -> None:
         print(f"{'period':>6} {'mean med':>8} {'p90':>6} {'max med':>8} {'p90':>6} {'within':>7} | "
               f"{'noise alone: max med':>20} {'p90':>6} {'within':>7} | {'true flow mean/max med':>22}")
         for k in shown:
-            print(f"{k:>6} {np.median(arrays['mean'][:, k]):8.3f} {np.percentile(arrays['mean'][:, k], 90):6.3f} "
-                  f"{np.median(arrays['max'][:, k]):8.3f} {np.percentile(arrays['max'][:, k], 90):6.3f} "
-                  f"{100 * within[:, k].mean():6.0f}% | {np.median(arrays['noise_max'][:, k]):20.3f} "
-                  f"{np.percentile(arrays['noise_max'][:, k], 90):6.3f} {100 * noise_within[:, k].mean():6.0f}% | "
-                  f"{np.median(arrays['true_mean'][:, k]):10.3f} / {np.median(arrays['true_max'][:, k]):.3f}")
+            column = {name: values[:, k] for name, values in arrays.items()}
+            print(f"{k:>6} {np.median(column['mean']):8.3f} {np.percentile(column['mean'], 90):6.3f} "
+                  f"{np.median(column['max']):8.3f} {np.percentile(column['max'], 90):6.3f} "
+                  f"{100 * within[:, k].mean():6.0f}% | {np.median(column['noise_max']):20.3f} "
+                  f"{np.percentile(column['noise_max'], 90):6.3f} {100 * noise_within[:, k].mean():6.0f}% | "
+                  f"{np.median(column['true_mean']):10.3f} / {np.median(column['true_max']):.3f}")
         tail = slice(3, None)
         update = arrays["update_ms"][:, 1:]
         summary = {
@@ -121,8 +124,8 @@ def main() -> None:
             "update_ms_p95": float(np.percentile(update, 95)),
             "update_ms_max": float(update.max()),
         }
-        print(f"periods 3..{args.periods - 1}: within target {100 * summary['within_from_3']:.1f} % of periods "
-              f"(noise alone: {100 * summary['noise_alone_within_from_3']:.1f} %); update median "
+        print(f"periods 3..{args.periods - 1}: within target {100 * summary['within_from_3']:.1f} % "
+              f"of periods (noise alone: {100 * summary['noise_alone_within_from_3']:.1f} %); update median "
               f"{summary['update_ms_median']:.2f} ms, p95 {summary['update_ms_p95']:.2f}, "
               f"max {summary['update_ms_max']:.2f}")
         report["runs"][f"q{quadrants}"] = {"summary": summary,

@@ -197,6 +197,42 @@ class PumpModel:
         """Duty whose steady state is q (inverse of steady_flow)."""
         return self.duty_from_counts(self.nonlinearity.virtual(q_lpm) / self.dc_gain)
 
+    @property
+    def zero_flow_duty(self) -> float:
+        """Duty (>= 0) below which the model's steady flow is zero: the pump's dead band.
+
+        A real pump only turns above some duty (static friction, the SSR's threshold); the
+        identified map holds that as its flow offset (p4 < 0: Q = 0 at x > 0). Below this
+        duty the pump stands still, in either direction, which the linear part cannot know.
+        """
+        zero_x = float(self.nonlinearity.virtual(0.0))
+        return max(0.0, float(self.duty_from_counts(zero_x / self.dc_gain)))
+
+    def effective_duty(self, duty: np.ndarray | float) -> np.ndarray:
+        """The duty as the linear part P sees it, the dead band taken out.
+
+        Above the dead band b the duty acts as it is (the map was fitted there); inside it
+        the pump stands still, as at b; beyond -b (H-bridge, reverse) it acts as duty + 2b
+        (mirrored about the zero-flow point). Continuous and monotone; flat on [-b, b].
+        """
+        u = np.asarray(duty, dtype=float)
+        band = self.zero_flow_duty
+        if band == 0.0:
+            return u
+        return np.where(u >= band, u, np.where(u <= -band, u + 2.0 * band, band))
+
+    def duty_for_effective(self, effective: np.ndarray | float) -> np.ndarray:
+        """The duty to command for an effective duty (the inverse of effective_duty).
+
+        At the zero-flow point itself the pump is simply off (duty 0); just below it (H-bridge)
+        the duty jumps across the dead band to -b, the classic dead-band inverse.
+        """
+        v = np.asarray(effective, dtype=float)
+        band = self.zero_flow_duty
+        if band == 0.0:
+            return v
+        return np.where(v > band, v, np.where(v < band, v - 2.0 * band, 0.0))
+
     def flow_range_lpm(self) -> tuple[float, float]:
         """Steady flow at the actuator's limits (at zero duty for four quadrants)."""
         low = max(self.actuator.duty_min, 0.0)

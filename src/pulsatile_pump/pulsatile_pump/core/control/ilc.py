@@ -18,11 +18,14 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
    it cancels what the change of table would ring, and at start-up (pump at rest) spends
    the first period reaching the periodic state so no transient is left to the next.
 
-- Learning filter: the model (Gauss-Newton on the lifted Wiener model), scaled by the
-  learning gain alpha in (0, 2), set each period from the share of the error the sensor
-  noise does not explain: initial_learning_gain (1) while the error is far above the noise,
-  down to learning_gain (0.2) at the noise floor (the noise learned into the table is
-  alpha/(2 - alpha) of it).
+- Learning filter: the model (Gauss-Newton on the lifted Wiener model), scaled per harmonic
+  of the period by a learning gain alpha in (0, 2): a Kalman gain on that harmonic's
+  steady-state error seen through the sensor noise (full where the error stands clearly
+  above the noise, learning_gain (0.2) where it is the noise; the noise learned into the
+  table is alpha/(2 - alpha) of it), never below one gain for the whole period that is near
+  1 while the whole error is far above the noise (start-up, a new rig). After the first
+  periods the error left sits in a few harmonics while the noise is spread over all; one
+  gain for the period learned every harmonic's noise at the gain those few needed.
 - Robustness (Q) filter: the input lives on a periodic cubic B-spline basis (knots every
   knot_spacing_s; nothing above about 1/(2 spacing) is learned, 25 Hz by default), the
   error is filtered at 10 Hz (noise above it is not learned), and lam damps directions the
@@ -34,8 +37,11 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
   off the model made the learning diverge.
 - Limits: B-spline rows are convex combinations, so bounded coefficients give a duty within
   the actuator's range (one quadrant: u >= 0; four: -1..1); nothing is clipped after the
-  fact and nothing winds up. Where the reference is out of reach the fixed point is the
-  constrained least-squares optimum of the period on the model.
+  fact and nothing winds up. The learning works on the effective duty, the pump's dead
+  band (the identified map's zero-flow point, PumpModel.zero_flow_duty) taken out, and the
+  table is its inverse: a braking pulse steps across the dead band instead of being
+  learned slowly against a plant that does not move inside it. Where the reference is out
+  of reach the fixed point is the constrained least-squares optimum of the period on the model.
 - The mean is held by the learning itself: the constant is one direction of the basis and
   the cost includes the mean error, so there is no separate run-to-run loop. The mean part
   of each step gets its own gain (mean_learning_gain; a period's mean is measured with
@@ -55,10 +61,11 @@ from ..model import PumpModel
 from ..waveform import FourierWaveform
 from .inversion import periodic_inversion_duty
 from .lifted import LiftedWiener
-from .periodic import basis_filter_matrix, butterworth_magnitude, cubic_bspline_basis, fit_to_basis
+from .periodic import butterworth_magnitude, cubic_bspline_basis, fit_to_basis
 
 LEARNING_GAIN_RANGE = (0.0, 2.0)
 FORGET_PER_PERIOD = 1.02  # growth of the remembered best error per period (safeguard)
+CHANGE_THRESHOLD = 9.0  # a harmonic's error power this far above what is expected starts it again
 
 
 @dataclass(frozen=True)
@@ -69,6 +76,7 @@ class IlcSettings:
     initial_learning_gain: float = 1.0
     mean_learning_gain: float = 0.8
     noise_margin: float = 1.5
+    period_noise_margin: float = 4.5
     learning_bandwidth_hz: float = 4.5
     knot_spacing_s: float = 0.02
     regularisation: float = 1e-4
@@ -105,6 +113,7 @@ class IlcSettings:
         require_range("ilc.metric_cutoff_hz", self.metric_cutoff_hz, 1.0, 100.0)
         require_range("ilc.initial_iterations", self.initial_iterations, 0, 50)
         require_range("ilc.noise_margin", self.noise_margin, 0.0, 10.0)
+        require_range("ilc.period_noise_margin", self.period_noise_margin, 0.0, 30.0)
         require_range("ilc.learning_bandwidth_hz", self.learning_bandwidth_hz, 0.5, 100.0)
         require_range("ilc.transient_weight", self.transient_weight, 0.0, 10.0)
         require_range("ilc.transient_iterations", self.transient_iterations, 1, 10)
@@ -140,11 +149,12 @@ class IterativeLearningController:
         # robustness (Q) filter: below learning_bandwidth_hz the table's change is always
         # learned; above it (P's resonance, where a model's phase may be wrong) only as long
         # as each step there lowers the error there (high_band_gain, halved when it does not)
-        self.learning_filter = basis_filter_matrix(
-            self.lifted.basis, rate_hz, butterworth_magnitude(self.settings.learning_bandwidth_hz)
-        )
         bins = np.fft.rfftfreq(samples, d=1.0 / rate_hz)
         band = self.settings.learning_bandwidth_hz
+        self._low_band = butterworth_magnitude(band)(bins)  # Q filter: always learned below it
+        self._basis_pinv = np.linalg.pinv(self.lifted.basis)
+        self._gain_bins = bins <= 2.0 * self.settings.metric_cutoff_hz  # beyond: noise only
+        self._error_variance: np.ndarray | None = None  # per harmonic: what is left to learn
         self._high_bins = (bins > band) & (bins <= 2.0 * self.settings.metric_cutoff_hz)
         gain_power = np.abs(self.lifted._filter_gain[self._high_bins]) ** 2
         self._high_noise_factor = float(2.0 * gain_power.sum() / samples)
@@ -157,7 +167,7 @@ class IterativeLearningController:
         self._best: tuple[float, np.ndarray] | None = None
         actuator = model.actuator
         start = periodic_inversion_duty(model, self.reference_lpm, rate_hz)
-        z0 = fit_to_basis(start, self.lifted.basis, actuator.duty_min, actuator.duty_max)
+        z0 = fit_to_basis(start, self.lifted.basis, self.lifted.lower[0], self.lifted.upper[0])
         self.start_state = np.zeros(self.lifted.period_transition.shape[0])  # the pump starts at rest
         self.coefficients = self.lifted.optimise(
             self.reference_lpm, z0, self.settings.initial_iterations, self.settings.regularisation
@@ -165,7 +175,7 @@ class IterativeLearningController:
         self.correction = self.lifted.transient_correction(
             self.coefficients, self.start_state, self.reference_lpm, self.settings.start_up_regularisation,
             iterations=4, trial_weight=self.settings.start_up_trial_weight,
-            lower_duty=max(0.0, model.actuator.duty_min),
+            lower_duty=float(model.effective_duty(max(0.0, actuator.duty_min))),
         )
         self.initial_mean_duty = float(self.lifted.duty(self.coefficients).mean())
         self.periods_learned = 0
@@ -180,24 +190,83 @@ class IterativeLearningController:
         """Mean duty learned since the start (the role run-to-run's c has in paper mode)."""
         return float(self.lifted.duty(self.coefficients).mean()) - self.initial_mean_duty
 
-    def learning_gain(self, error_rows: np.ndarray, measured_lpm: np.ndarray) -> float:
-        """Gain of this update: the share of the period's error the sensor noise does not explain.
+    def removable_error(self, expected_lpm: np.ndarray, full_change: np.ndarray) -> np.ndarray:
+        """The part of the period's relative error the full step would remove, on the model.
 
-        Between learning_gain and initial_learning_gain: full steps while the error is far
-        above the noise (start, a new rig, a step in the load), small ones once it is down to
-        the noise, so the noise learned into the table stays a small part of it
-        (gain/(2 - gain) of its variance). The noise comes from the measured flow's
-        40-400 Hz band, where the pump passes nothing.
+        What the gains weigh against the noise: where the reference is out of reach (a rig at
+        its limits) the error that is left cannot be learned away, and judging the gain by it
+        would keep large steps that only learn the noise.
+        """
+        lifted = self.lifted
+        virtual_change = lifted.virtual_from_coefficients @ full_change
+        flow_change = lifted.filtered(lifted.slope_at_flow(expected_lpm) * virtual_change)
+        return flow_change / self.reference_lpm
+
+    def period_gain(self, removable: np.ndarray, measured_lpm: np.ndarray) -> float:
+        """One gain for the whole period: the share of its removable error the noise does not explain.
+
+        Near 1 while the error is far above the noise (start, a new rig, a step in the load),
+        down to learning_gain well before the noise floor (period_noise_margin: three times
+        the harmonics' margin). It is the floor of every harmonic's gain, so a large error is
+        learned in full everywhere, whatever moved it between harmonics (a rig whose gain is
+        10 % off saturates at full duty and moves error into harmonics that showed none).
         """
         s = self.settings
         lifted = self.lifted
         noise = lifted.noise_variance(measured_lpm) * lifted.filtered_noise_factor
-        relative_noise = s.noise_margin * noise * float(np.mean(1.0 / self.reference_lpm[lifted.rows] ** 2))
-        energy = float(np.mean(error_rows**2))
+        inverse_square = float(np.mean(1.0 / self.reference_lpm**2))
+        relative_noise = s.period_noise_margin * noise * inverse_square
+        energy = float(np.mean(removable**2))
         share = relative_noise / energy if energy > 0.0 else 1.0
-        gain = float(np.clip(1.0 - share, s.learning_gain, s.initial_learning_gain))
-        self.last_learning_gain = gain
-        return gain
+        return float(np.clip(1.0 - share, s.learning_gain, s.initial_learning_gain))
+
+    def harmonic_gains(
+        self, removable: np.ndarray, measured_lpm: np.ndarray, floor: float
+    ) -> np.ndarray:
+        """Learning gain per harmonic of the period (rfft bins), a Kalman gain on its error.
+
+        Each harmonic's steady-state error is a constant the table should remove, seen each
+        period through fresh sensor noise (variance R, from the measured flow's 40-400 Hz band,
+        where the pump passes nothing). Its variance P starts at what the first learned period
+        shows above the noise (|E|^2 - R) and shrinks as periods are averaged; the gain is
+        P/(P + R), between `floor` (the period's gain) and initial_learning_gain. So a harmonic with a clear
+        error (the reference's, P's resonance) is learned in one or two periods, while the
+        harmonics that only hold noise are learned at the floor gain and take in little of it
+        (gain/(2 - gain) of its variance); one gain for the whole period learned the noise of
+        every harmonic at the gain the few needed. An error far above what P expects (a new
+        rig, a step in the load) starts that harmonic again.
+        """
+        s = self.settings
+        lifted = self.lifted
+        power = np.abs(np.fft.rfft(removable)) ** 2
+        noise = (lifted.noise_variance(measured_lpm) * removable.size
+                 * float(np.mean(1.0 / self.reference_lpm**2)) * np.abs(lifted._filter_gain) ** 2)
+        noise = np.maximum(s.noise_margin * noise, 1e-30)
+        fresh = np.maximum(power - noise, 0.0)
+        variance = self._error_variance
+        if variance is None:
+            variance = fresh
+        else:
+            surprise = power > CHANGE_THRESHOLD * (variance + noise)  # innovation test
+            variance = np.where(surprise, np.maximum(fresh, variance), variance)
+        gains = np.clip(variance / (variance + noise), floor, s.initial_learning_gain)
+        gains[~self._gain_bins] = floor
+        # above the learning band (P's resonance) a clear error may be one the model's phase
+        # gets wrong: no boost there, the high-band safeguard and the period's gain rule it
+        gains = floor + (gains - floor) * self._low_band
+        self._error_variance = (1.0 - gains) * variance + gains**2 * noise / s.noise_margin
+        band = self._gain_bins.copy()
+        band[0] = False
+        weight = float(power[band].sum())
+        reported = float(gains[band] @ power[band] / weight) if weight > 0.0 else floor
+        self.last_learning_gain = float(np.clip(reported, floor, s.initial_learning_gain))
+        return gains
+
+    def _filter_step(self, change: np.ndarray, magnitude: np.ndarray) -> np.ndarray:
+        """A change of the coefficients filtered periodically (zero phase) and refit to the basis."""
+        duty = self.lifted.basis @ change
+        filtered = np.fft.irfft(np.fft.rfft(duty) * magnitude, n=duty.size)
+        return self._basis_pinv @ filtered
 
     def _revert_if_worse(self, error_rows: np.ndarray, measured_lpm: np.ndarray) -> bool:
         """Global safeguard: back to the best table seen when the error is clearly worse.
@@ -252,15 +321,23 @@ class IterativeLearningController:
             self.high_band_gain = max(self.high_band_gain * 0.5, 1e-3)
             self.high_band_backoffs += 1
             self._last_high_step = np.zeros(lifted.size)
-            return False  # the error was measured on the step just undone; compare again next time
+            # the error was measured on the step just undone: the next period (played without
+            # it) sets the level the next step is judged by
+            return False
         if before is not None:
             self.high_band_gain = min(1.0, 1.25 * self.high_band_gain)
         self._high_energy_before = energy
         return True
 
     def table(self) -> np.ndarray:
-        """Duty table to play next period (within the actuator's limits by construction)."""
-        return self.model.actuator.clip(self.lifted.duty(self.coefficients + self.correction))
+        """Duty table to play next period (within the actuator's limits by construction).
+
+        The learning works on the effective duty (the dead band taken out); the table is its
+        inverse, so the commanded duty steps across the dead band where the effective one
+        passes the zero-flow point.
+        """
+        effective = self.lifted.duty(self.coefficients + self.correction)
+        return self.model.actuator.clip(self.model.duty_for_effective(effective))
 
     def update(self, measured_lpm: np.ndarray) -> np.ndarray:
         """One learning step from one measured period (l/min); returns the next table."""
@@ -288,16 +365,21 @@ class IterativeLearningController:
                 self.settings.regularisation, filtered_offset_lpm=missed, warm="learning",
             )
             full_change = target - self.coefficients
-            change = self.learning_filter @ full_change
-            gain = self.learning_gain(error, measured)
+            removable = self.removable_error(expected, full_change)
+            gains = self.harmonic_gains(removable, measured, self.period_gain(removable, measured))
             high_allowed = self._check_high_band(expected, measured)
-            high_step = gain * self.high_band_gain * (full_change - change) if high_allowed else 0.0 * change
+            low_gain = gains * self._low_band
+            low_gain[0] = 0.0  # the mean is learned on its own below
+            low = self._filter_step(full_change, low_gain)
+            if high_allowed:
+                high = self._filter_step(full_change, gains * self.high_band_gain * (1.0 - self._low_band))
+            else:
+                high = np.zeros_like(full_change)
             # the mean of a period is measured with little noise (1000 samples), so it is
-            # learned with its own, larger gain: slow drift is followed without lag
-            mean_gain = max(gain, self.settings.mean_learning_gain)
-            shape = self.trust * (gain * change + high_step)
-            step = shape + (mean_gain - self.trust * gain) * float(np.mean(change))
-            self._last_high_step = self.trust * high_step
+            # learned with its own, larger gain and not scaled by trust: slow drift is followed
+            mean_gain = max(float(gains[0]), self.settings.mean_learning_gain)
+            step = self.trust * (low + high) + mean_gain * float(np.mean(full_change))
+            self._last_high_step = self.trust * high
             self.coefficients = np.clip(self.coefficients + step, lifted.lower, lifted.upper)
             self.periods_learned += 1
             # limits the period's optimum presses against (where the reference is out of reach)

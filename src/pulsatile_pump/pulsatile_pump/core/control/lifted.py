@@ -1,7 +1,8 @@
 """One period of the Wiener pump as a lifted model, and the bounded least-squares step on it.
 
-Input duty u = B z over the period (B a basis whose rows are convex combinations, so bounds
-on z are bounds on u); virtual flow x in PWM counts; flow Q = f(x); the cost is the paper's
+Input u = B z over the period, the effective duty (PumpModel.effective_duty: the dead band
+taken out, so P is linear in it; B a basis whose rows are convex combinations, so bounds on z
+are bounds on u); virtual flow x in PWM counts; flow Q = f(x); the cost is the paper's
 metric: relative error of the zero-phase-filtered flow on a subset of rows.
 
 Two lifts of the linear part P (ZOH-discretised exactly as the rig plays it):
@@ -83,8 +84,9 @@ class LiftedWiener:
         self.filtered_trial_rows = trial[self.rows]
         free = apply_periodic(self.free_response, rate_hz, self._filter_response)
         self.filtered_free_rows = free[self.rows]
-        self.lower = np.full(self.size, model.actuator.duty_min)
-        self.upper = np.full(self.size, model.actuator.duty_max)
+        # bounds on the effective duty (dead band taken out, see PumpModel.effective_duty)
+        self.lower = np.full(self.size, float(model.effective_duty(model.actuator.duty_min)))
+        self.upper = np.full(self.size, float(model.effective_duty(model.actuator.duty_max)))
         self._last_active: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # warm starts of BVLS by use
 
     def _build_plant(self, model: PumpModel, rate_hz: float) -> None:
@@ -126,8 +128,8 @@ class LiftedWiener:
         return self.model.nonlinearity.physical_flow(self.virtual_flow(coefficients, start_state))
 
     def next_state(self, start_state: np.ndarray, duty: np.ndarray) -> np.ndarray:
-        """Plant state at the end of a period played with `duty` from `start_state`."""
-        counts = self.model.counts_from_duty(duty)
+        """Plant state at the end of a period played with `duty` (as commanded) from `start_state`."""
+        counts = self.model.counts_from_duty(self.model.effective_duty(duty))
         return self.period_transition @ start_state + self.input_to_final_state @ counts
 
     def noise_variance(self, measured_lpm: np.ndarray) -> float:
