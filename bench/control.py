@@ -41,6 +41,7 @@ from pulsatile_pump.core.control.scenarios import perturbed_model, standard_scen
 from pulsatile_pump.core.metrics import PAPER_MAX_ERROR_PCT, PAPER_MEAN_ERROR_PCT, period_error  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
 from pulsatile_pump.core.rig import SimulatedRig  # noqa: E402
+from pulsatile_pump.core.threads import limit_blas_threads  # noqa: E402
 from pulsatile_pump.core.waveform import FourierWaveform  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -124,6 +125,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="30 periods, coarser optimum")
     args = parser.parse_args()
     periods = 30 if args.quick else args.periods
+    print(limit_blas_threads(1), "(as the supervisor node does)")
     rig_file = config_file("sim_rig.yaml")
     waveform = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
     default_rig = SimulatedRig.load(rig_file)

@@ -7,8 +7,9 @@ in a few periods in a hundred). This runs the ILC (model from identify_rig, neve
 true parameters) on the default rig with `--seeds` different noise seeds, one and four
 quadrants, and prints per period: the median and 90th percentile of mean and max error, the
 share of seeds within the issue's target, and the same for the noise alone (the reference
-plus the same rig's noise, no controller error) so the two can be compared; also the error
-of the flow before the sensor (what the controller itself leaves) and the update time.
+plus the same rig's noise, no controller error) so the two can be compared; the controller's
+own error (the same duty played through a copy of the rig without sensor noise: what the
+measurement shows minus its noise), the flow before the sensor, and the update time.
 Writes bench/results/ilc_seeds.json.
 
     python -P bench/ilc_seeds.py [--seeds 20] [--periods 20] [--set learning_gain=0.1 ...]
@@ -30,6 +31,7 @@ from pulsatile_pump.core.identification import identify_rig
 from pulsatile_pump.core.metrics import period_error
 from pulsatile_pump.core.paths import config_file
 from pulsatile_pump.core.rig import SimulatedRig
+from pulsatile_pump.core.threads import limit_blas_threads
 from pulsatile_pump.core.waveform import FourierWaveform
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -67,6 +69,7 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=RESULTS / "ilc_seeds.json")
     args = parser.parse_args()
     settings = parse_settings(args.settings)
+    print(limit_blas_threads(1), "(as the supervisor node does)")
     rig_file = config_file("sim_rig.yaml")
     waveform = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
     base_rig = SimulatedRig.load(rig_file)
@@ -79,7 +82,7 @@ def main() -> None:
     for quadrants in args.quadrants:
         target = TARGETS[quadrants]
         runs = {"mean": [], "max": [], "true_mean": [], "true_max": [], "noise_mean": [], "noise_max": [],
-                "update_ms": []}
+                "own_mean": [], "own_max": [], "update_ms": []}
         started = time.perf_counter()
         for seed in seeds:
             plant = with_quadrants(base_rig.plant, quadrants)
@@ -91,6 +94,10 @@ def main() -> None:
             mean, peak = error_series(results)
             true = [period_error(r.true_flow_lpm, reference, rate) for r in results]
             noise_mean, noise_max = noise_alone(rig, reference, args.periods)
+            quiet = SimulatedRig(plant, replace(base_rig.config, seed=seed, noise_rms_lpm=0.0))
+            own = [period_error(quiet.run(r.duty).flow_lpm, reference, rate) for r in results]
+            runs["own_mean"].append([e.mean_pct for e in own])
+            runs["own_max"].append([e.max_pct for e in own])
             runs["mean"].append(mean)
             runs["max"].append(peak)
             runs["true_mean"].append([e.mean_pct for e in true])
@@ -101,16 +108,20 @@ def main() -> None:
         arrays = {k: np.array(v, dtype=float) for k, v in runs.items()}
         within = (arrays["mean"] <= target[0]) & (arrays["max"] <= target[1])
         noise_within = (arrays["noise_mean"] <= target[0]) & (arrays["noise_max"] <= target[1])
+        own_within = (arrays["own_mean"] <= target[0]) & (arrays["own_max"] <= target[1])
         print(f"\nILC, {quadrants} quadrant(s), {args.seeds} seeds, target mean <= {target[0]} % / max <= "
               f"{target[1]} % ({time.perf_counter() - started:.0f} s)")
         print(f"{'period':>6} {'mean med':>8} {'p90':>6} {'max med':>8} {'p90':>6} {'within':>7} | "
-              f"{'noise alone: max med':>20} {'p90':>6} {'within':>7} | {'true flow mean/max med':>22}")
+              f"{'noise alone: max med':>20} {'p90':>6} {'within':>7} | "
+              f"{'own: max med':>12} {'worst':>6} {'within':>7} | {'true flow mean/max med':>22}")
         for k in shown:
             column = {name: values[:, k] for name, values in arrays.items()}
             print(f"{k:>6} {np.median(column['mean']):8.3f} {np.percentile(column['mean'], 90):6.3f} "
                   f"{np.median(column['max']):8.3f} {np.percentile(column['max'], 90):6.3f} "
                   f"{100 * within[:, k].mean():6.0f}% | {np.median(column['noise_max']):20.3f} "
                   f"{np.percentile(column['noise_max'], 90):6.3f} {100 * noise_within[:, k].mean():6.0f}% | "
+                  f"{np.median(column['own_max']):12.3f} {column['own_max'].max():6.3f} "
+                  f"{100 * own_within[:, k].mean():6.0f}% | "
                   f"{np.median(column['true_mean']):10.3f} / {np.median(column['true_max']):.3f}")
         tail = slice(3, None)
         update = arrays["update_ms"][:, 1:]
@@ -118,16 +129,23 @@ def main() -> None:
             "within_from_3": float(within[:, tail].mean()),
             "noise_alone_within_from_3": float(noise_within[:, tail].mean()),
             "within_at_3": float(within[:, 3].mean()),
+            "noise_alone_within_at_3": float(noise_within[:, 3].mean()),
+            "own_within_from_3": float(own_within[:, tail].mean()),
+            "own_worst_from_3": (float(arrays["own_mean"][:, tail].max()),
+                                 float(arrays["own_max"][:, tail].max())),
             "median_max_at_3": float(np.median(arrays["max"][:, 3])),
             "median_mean_at_3": float(np.median(arrays["mean"][:, 3])),
             "update_ms_median": float(np.median(update)),
             "update_ms_p95": float(np.percentile(update, 95)),
+            "update_ms_p99": float(np.percentile(update, 99)),
             "update_ms_max": float(update.max()),
         }
         print(f"periods 3..{args.periods - 1}: within target {100 * summary['within_from_3']:.1f} % "
-              f"of periods (noise alone: {100 * summary['noise_alone_within_from_3']:.1f} %); update median "
+              f"of periods (noise alone: {100 * summary['noise_alone_within_from_3']:.1f} %); own error "
+              f"within target in {100 * summary['own_within_from_3']:.1f} % (worst mean/max "
+              f"{summary['own_worst_from_3'][0]:.3f}/{summary['own_worst_from_3'][1]:.3f} %); update median "
               f"{summary['update_ms_median']:.2f} ms, p95 {summary['update_ms_p95']:.2f}, "
-              f"max {summary['update_ms_max']:.2f}")
+              f"p99 {summary['update_ms_p99']:.2f}, max {summary['update_ms_max']:.2f}")
         report["runs"][f"q{quadrants}"] = {"summary": summary,
                                            **{k: v.round(4).tolist() for k, v in arrays.items()}}
     args.output.parent.mkdir(parents=True, exist_ok=True)

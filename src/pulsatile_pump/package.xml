@@ -30,6 +30,7 @@
   <!-- Not in rosdep's base keys everywhere; installed from PyPI by requirements.txt -->
   <exec_depend>python3-control-pip</exec_depend>
   <exec_depend>python3-nidaqmx-pip</exec_depend>
+  <exec_depend>python3-threadpoolctl-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
 

@@ -29,6 +29,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from .. import ros_interface as ri
 from ..core.metrics import period_error
 from ..core.period_check import PeriodCheckConfig, assemble_period, check_period, fill_missing
+from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
 from .run_config import control_specs, make_controller, model_specs, waveform_specs
@@ -78,6 +79,7 @@ class RunToRunSupervisor(Node):
 
     def __init__(self) -> None:
         super().__init__("run_to_run_supervisor")
+        self.get_logger().info(limit_blas_threads(1))  # steady update times (core/threads.py)
         self.table_pub = self.create_publisher(Float64MultiArray, ri.DUTY_TABLE, ri.LATCHED_QOS)
         self.offset_pub = self.create_publisher(Float64, ri.DUTY_OFFSET, ri.LATCHED_QOS)
         self.metrics_pub = self.create_publisher(Float64MultiArray, ri.PERIOD_METRICS, ri.STREAM_QOS)

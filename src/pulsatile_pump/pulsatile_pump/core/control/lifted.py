@@ -15,7 +15,8 @@ Two lifts of the linear part P (ZOH-discretised exactly as the rig plays it):
 
 Linearised around a flow trajectory, L diag(f'(x)) G ~ diag(f'(x)) L G (f' varies slowly
 next to the 10 Hz filter), so the Jacobian is a row scaling of a matrix computed once, and
-one bounded step costs a Cholesky of an M x M matrix plus a BVLS solve.
+one bounded step costs a Cholesky of an M x M matrix plus a bounded least-squares solve
+(boxqp.py, warm-started from the last period's active set; scipy's BVLS as the fallback).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from scipy.optimize import lsq_linear
 
 from ..errors import PumpConfigError
 from ..model import PumpModel
+from .boxqp import box_least_squares
 from .periodic import (
     FrequencyResponse,
     apply_periodic,
@@ -197,8 +199,9 @@ class LiftedWiener:
         low = np.minimum(floor - coefficients, 0.0)
         high = np.maximum(self.upper - coefficients, low + 1e-12)  # BVLS needs low < high
         step = None
-        if method == "bvls" and warm is not None and warm in self._last_active:
-            step = self._warm_solve(factor, rhs, low, high, warm)
+        if method == "bvls":  # the same optimum as BVLS, warm-started, in a fraction of the time
+            previous = self._last_active.get(warm) if warm is not None else None
+            step = box_least_squares(factor, rhs, low, high, *(previous or (None, None)))
         if step is None:
             result = lsq_linear(factor, rhs, bounds=(low, high), method=method)
             step = np.clip(result.x, low, high)
@@ -208,39 +211,6 @@ class LiftedWiener:
             self._last_active[warm] = (at_low, at_high)
         residual = factor @ step - rhs
         return BoundedStep(step, float(0.5 * residual @ residual), int(np.sum(at_low | at_high)))
-
-    def _warm_solve(
-        self, factor: np.ndarray, rhs: np.ndarray, low: np.ndarray, high: np.ndarray, key: str
-    ) -> np.ndarray | None:
-        """Warm start: keep the coefficients that were at a limit last time there, solve the rest.
-
-        Successive periods press against the same limits (the stretch where u = 0, the peak at
-        full duty), and BVLS from scratch spends most of its iterations finding them again.
-        Kept coefficients whose Karush-Kuhn-Tucker condition fails (the cost would fall by
-        moving them off their limit) are freed and the rest solved again, up to four rounds;
-        then None, and the caller solves from scratch. The result is the same optimum.
-        """
-        at_low, at_high = self._last_active[key]
-        keep_low = at_low.copy()
-        keep_high = at_high & ~at_low
-        for _ in range(4):
-            fixed = keep_low | keep_high
-            free = ~fixed
-            if not np.any(fixed) or not np.any(free):
-                return None
-            step = np.where(keep_low, low, np.where(keep_high, high, 0.0))
-            reduced_rhs = rhs - factor[:, fixed] @ step[fixed]
-            result = lsq_linear(factor[:, free], reduced_rhs, bounds=(low[free], high[free]), method="bvls")
-            step[free] = np.clip(result.x, low[free], high[free])
-            gradient = factor.T @ (factor @ step - rhs)
-            tolerance = 1e-8 * (1.0 + float(np.max(np.abs(gradient))))
-            release_low = keep_low & (gradient < -tolerance)
-            release_high = keep_high & (gradient > tolerance)
-            if not (np.any(release_low) or np.any(release_high)):
-                return step
-            keep_low &= ~release_low  # these would lower the cost off their limit: free them
-            keep_high &= ~release_high
-        return None
 
     def transient_correction(
         self,
