@@ -78,6 +78,14 @@ def true_flow_series(results: list[PeriodResult], reference: np.ndarray, rate: f
     return np.array([e.mean_pct for e in errors]), np.array([e.max_pct for e in errors])
 
 
+def own_error_series(results: list[PeriodResult], quiet_rig: SimulatedRig, reference: np.ndarray,
+                     rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """(mean %, max %) per period of the controller's own error: the same duty played through a
+    copy of the rig without sensor noise (what the measurement shows minus its noise)."""
+    errors = [period_error(quiet_rig.run(r.duty).flow_lpm, reference, rate) for r in results]
+    return np.array([e.mean_pct for e in errors]), np.array([e.max_pct for e in errors])
+
+
 def noise_floor(rig: SimulatedRig, reference: np.ndarray, periods: int = 200) -> dict:
     """The paper's metric of the reference plus the rig's sensor noise alone (no controller error)."""
     rng = np.random.default_rng(12345)
@@ -109,7 +117,9 @@ def summarise(results: list[PeriodResult], reference: np.ndarray, rate: float, s
         "true_flow_max_pct": true_peak.round(4).tolist(),
         "true_flow_steady_mean_pct": float(true_mean[tail].mean()),
         "true_flow_steady_worst_max_pct": float(true_peak[tail].max()),
+        "update_ms": update_wall.round(3).tolist(),
         "update_ms_median": float(np.median(update_wall)),
+        "update_ms_p99": float(np.percentile(update_wall, 99)),
         "update_ms_max": float(update_wall.max()),
         "update_cpu_ms_median": float(np.median(update_cpu)),
         "update_cpu_ms_max": float(update_cpu.max()),
@@ -172,6 +182,12 @@ def main() -> None:
                 mean, peak = np.array(summary["mean_pct"]), np.array(summary["max_pct"])
                 if mode == "ilc":
                     target = TARGETS[quadrants]
+                    own_mean, own_peak = own_error_series(
+                        results, scenario.rig(quadrants, noise_rms_lpm=0.0), reference, rate
+                    )
+                    summary["own_mean_pct"] = own_mean.round(4).tolist()
+                    summary["own_max_pct"] = own_peak.round(4).tolist()
+                    summary["own_first_period_within_target"] = first_within(own_mean, own_peak, target)
                     summary["first_period_within_target"] = first_within(mean, peak, target)
                     within = (mean[3:] <= target[0]) & (peak[3:] <= target[1])
                     summary["fraction_within_target_from_3"] = float(within.mean())
@@ -221,17 +237,22 @@ def main() -> None:
 
     # Update timing of the ILC (the one with real work per period).
     ilc_runs = [v for k, v in report["runs"].items() if k.endswith("/ilc")]
-    wall_median = float(np.median([r["update_ms_median"] for r in ilc_runs]))
-    wall_max = float(max(r["update_ms_max"] for r in ilc_runs))
+    every = np.concatenate([r["update_ms"] for r in ilc_runs])
+    wall_median = float(np.median(every))
+    wall_p99 = float(np.percentile(every, 99))
+    wall_max = float(every.max())
+    over = int(np.sum(every >= 10.0))
     cpu_median = float(np.median([r["update_cpu_ms_median"] for r in ilc_runs]))
     cpu_max = float(max(r["update_cpu_ms_max"] for r in ilc_runs))
-    cpu_p95 = float(np.median([r["update_cpu_ms_p95"] for r in ilc_runs]))
-    report["ilc_update_ms"] = {"wall_median": wall_median, "wall_max": wall_max,
+    slowest = max(ilc_runs, key=lambda r: r["update_ms_max"])
+    slowest_period = int(np.argmax(slowest["update_ms"]))
+    report["ilc_update_ms"] = {"wall_median": wall_median, "wall_p99": wall_p99, "wall_max": wall_max,
+                               "updates": int(every.size), "at_or_over_10_ms": over,
                                "cpu_median": cpu_median, "cpu_max": cpu_max,
-                               "cpu_p95_median_of_runs": cpu_p95}
-    print(f"\nILC update per period: wall median {wall_median:.2f} ms (max {wall_max:.1f}), "
-          f"CPU median {cpu_median:.2f} ms (95th percentile, median over runs, {cpu_p95:.1f} ms; "
-          f"max {cpu_max:.1f}); goal < 10 ms")
+                               "slowest_after_period": slowest_period}
+    print(f"\nILC update per period over {every.size} updates (12 runs): wall median {wall_median:.2f} ms, "
+          f"99th percentile {wall_p99:.2f}, max {wall_max:.1f} (after period {slowest_period}); "
+          f"{over} at or over the 10 ms goal; CPU median {cpu_median:.2f} ms, max {cpu_max:.1f}")
     print("\nILC steady state (periods 6..end), measured flow (the paper's metric) and the flow before the"
           "\nsensor: the sensor's 160 Hz filter delays the measurement by about 1.4 ms, so a controller that"
           "\ntracks the measured flow makes the true flow lead by that (about 0.14 % mean, 0.46 % max,"
@@ -245,11 +266,16 @@ def main() -> None:
     for quadrants in (1, 4):
         summary = report["runs"][f"default/q{quadrants}/ilc"]
         med_mean, med_max = summary["median_from_3"]
-        print(f"ILC q{quadrants} default rig: within mean <= {TARGETS[quadrants][0]} %, max <= "
-              f"{TARGETS[quadrants][1]} % in every period from {summary['first_period_within_target']} "
-              f"(of {periods}); in {100 * summary['fraction_within_target_from_3']:.0f} % of periods 3.."
-              f"{periods - 1} (median {med_mean:.3f} % / {med_max:.2f} %); "
-              f"duty {summary['duty_min']:.3f}..{summary['duty_max']:.3f}")
+        own_mean, own_max = np.array(summary["own_mean_pct"]), np.array(summary["own_max_pct"])
+        print(f"ILC q{quadrants} default rig, target mean <= {TARGETS[quadrants][0]} %, max <= "
+              f"{TARGETS[quadrants][1]} %: the controller's own error (duty replayed without sensor noise) "
+              f"within it in every period from {summary['own_first_period_within_target']} (of {periods}; "
+              f"worst from 3: {own_mean[3:].max():.3f} / {own_max[3:].max():.2f} %); the measured flow "
+              f"within it in {100 * summary['fraction_within_target_from_3']:.0f} % of periods "
+              f"3..{periods - 1} (median {med_mean:.3f} % / {med_max:.2f} %; every period from "
+              f"{summary['first_period_within_target']}: the sensor noise alone exceeds 0.6 % max in "
+              f"a few periods in a hundred, see bench/ilc_seeds.py); duty "
+              f"{summary['duty_min']:.3f}..{summary['duty_max']:.3f}")
 
     # Figures.
     FIGURES.mkdir(parents=True, exist_ok=True)

@@ -258,7 +258,8 @@ class LiftedWiener:
             scale = self.slope_at_flow(trial_flow[rows]) / ref
             jacobian = np.vstack([trial_weight * scale[:, None] * self.filtered_trial_rows, tail_matrix])
             step = self.bounded_step(
-                coefficients + correction, error, jacobian, regularisation, lower=floor, warm="transient"
+                coefficients + correction, error, jacobian, regularisation, lower=floor,
+                warm="transient" if lower_duty is None else "start_up",
             ).coefficients
             correction = correction + step
         return correction
