@@ -191,3 +191,61 @@ def test_resonance_10_percent_away_does_not_diverge(model, factor):
     assert mean[-20:].max() < 3.0, mean
     assert mean[-20:].mean() <= 1.5 * mean[10:30].mean() + 0.1, mean
     assert controller.state()["reverts"] + controller.state()["high_band_backoffs"] > 0
+
+
+def own_errors(rig_factory, results):
+    """(mean %, max %) per period of the controller's own error: the duty replayed without noise."""
+    quiet = rig_factory(noise_rms_lpm=0.0)
+    reference = optimum_reference()
+    from pulsatile_pump.core.metrics import period_error
+
+    errors = [period_error(quiet.run(r.duty).flow_lpm, reference, 1000.0) for r in results]
+    return np.array([e.mean_pct for e in errors]), np.array([e.max_pct for e in errors])
+
+
+@pytest.mark.parametrize("seed", [0, 101, 102])
+def test_four_quadrants_own_error_within_target_from_period_3(model, seed):
+    """The controller's own error (the sensor's noise taken out by replaying the duty) meets the
+    four-quadrant target 0.2 % / 0.6 % from period 3; the measured one adds the noise."""
+    controller = IterativeLearningController(with_quadrants(model, 4), WAVEFORM)
+    results = run_closed_loop(default_rig(4, seed=seed), controller, 12)
+    own_mean, own_max = own_errors(lambda **c: default_rig(4, seed=seed, **c), results)
+    assert np.all(own_mean[3:] <= 0.2) and np.all(own_max[3:] <= 0.6), (own_mean, own_max)
+
+
+def test_dead_band_is_read_from_the_identified_map_and_inverted_in_the_table(model):
+    band = model.zero_flow_duty
+    assert 0.008 < band < 0.012  # the default rig's dead band is 0.01 duty
+    assert float(model.steady_flow(band)) == pytest.approx(0.0, abs=1e-9)
+    duty = np.array([-0.5, -band - 0.001, -band / 2, 0.0, band / 2, band + 0.001, 0.5])
+    effective = model.effective_duty(duty)
+    expected = [-0.5 + 2 * band, band - 0.001, band, band, band, band + 0.001, 0.5]
+    np.testing.assert_allclose(effective, expected)
+    back = model.duty_for_effective(effective)
+    np.testing.assert_allclose(back[[0, 1, 5, 6]], duty[[0, 1, 5, 6]])
+    assert np.all(back[2:5] == 0.0)  # inside the band the pump is off
+    # the ILC's four-quadrant table steps across the band rather than sitting in it
+    controller = IterativeLearningController(with_quadrants(model, 4), WAVEFORM)
+    run_closed_loop(default_rig(4), controller, 4)
+    table = controller.table()
+    assert not np.any((np.abs(table) > 1e-9) & (np.abs(table) < band - 1e-9))
+
+
+def test_a_true_plant_without_offset_has_no_dead_band():
+    plant = SimulatedRig.load(config_file("sim_rig.yaml")).plant
+    assert plant.zero_flow_duty == 0.0
+    np.testing.assert_array_equal(plant.effective_duty([-0.3, 0.0, 0.2]), [-0.3, 0.0, 0.2])
+
+
+def test_harmonics_that_only_hold_noise_are_learned_at_the_floor_gain(model):
+    """Per-harmonic gains: a clear error in one harmonic gets a high gain there, the rest the floor."""
+    controller = IterativeLearningController(model, WAVEFORM)
+    reference = controller.reference_lpm
+    rng = np.random.default_rng(7)
+    measured = reference + 0.01 * rng.standard_normal(reference.size)
+    t = np.arange(reference.size) / 1000.0
+    removable = 0.003 * np.sin(2 * np.pi * 2.0 * t)  # 0.3 % at 2 Hz, far above the noise there
+    gains = controller.harmonic_gains(removable, measured, floor=IlcSettings().learning_gain)
+    assert gains[2] > 0.9
+    others = np.delete(gains[1:20], 1)
+    assert np.median(others) == pytest.approx(IlcSettings().learning_gain)
