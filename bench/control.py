@@ -27,7 +27,12 @@ import json  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
-from pulsatile_pump.core.closed_loop import PeriodResult, error_series, run_closed_loop  # noqa: E402
+from pulsatile_pump.core.closed_loop import (  # noqa: E402
+    PeriodResult,
+    error_series,
+    own_error_series,
+    run_closed_loop,
+)
 from pulsatile_pump.core.control.feedforward import negative_stretches, paper_feedforward_counts  # noqa: E402
 from pulsatile_pump.core.control.figures import (  # noqa: E402
     error_per_period_figure,
@@ -75,14 +80,6 @@ def first_within(mean: np.ndarray, peak: np.ndarray, target: tuple[float, float]
 def true_flow_series(results: list[PeriodResult], reference: np.ndarray, rate: float) -> tuple:
     """(mean %, max %) per period of the flow before the sensor: the controller without the noise."""
     errors = [period_error(r.true_flow_lpm, reference, rate) for r in results]
-    return np.array([e.mean_pct for e in errors]), np.array([e.max_pct for e in errors])
-
-
-def own_error_series(results: list[PeriodResult], quiet_rig: SimulatedRig, reference: np.ndarray,
-                     rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """(mean %, max %) per period of the controller's own error: the same duty played through a
-    copy of the rig without sensor noise (what the measurement shows minus its noise)."""
-    errors = [period_error(quiet_rig.run(r.duty).flow_lpm, reference, rate) for r in results]
     return np.array([e.mean_pct for e in errors]), np.array([e.max_pct for e in errors])
 
 
@@ -183,7 +180,7 @@ def main() -> None:
                 if mode == "ilc":
                     target = TARGETS[quadrants]
                     own_mean, own_peak = own_error_series(
-                        results, scenario.rig(quadrants, noise_rms_lpm=0.0), reference, rate
+                        results, scenario.rig(quadrants, noise_rms_lpm=0.0), reference
                     )
                     summary["own_mean_pct"] = own_mean.round(4).tolist()
                     summary["own_max_pct"] = own_peak.round(4).tolist()

@@ -24,7 +24,7 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
-from pulsatile_pump.core.closed_loop import error_series, run_closed_loop
+from pulsatile_pump.core.closed_loop import error_series, own_error_series, run_closed_loop
 from pulsatile_pump.core.control.ilc import IlcSettings, IterativeLearningController
 from pulsatile_pump.core.control.modes import with_quadrants
 from pulsatile_pump.core.identification import identify_rig
@@ -95,9 +95,9 @@ def main() -> None:
             true = [period_error(r.true_flow_lpm, reference, rate) for r in results]
             noise_mean, noise_max = noise_alone(rig, reference, args.periods)
             quiet = SimulatedRig(plant, replace(base_rig.config, seed=seed, noise_rms_lpm=0.0))
-            own = [period_error(quiet.run(r.duty).flow_lpm, reference, rate) for r in results]
-            runs["own_mean"].append([e.mean_pct for e in own])
-            runs["own_max"].append([e.max_pct for e in own])
+            own_mean, own_max = own_error_series(results, quiet, reference)
+            runs["own_mean"].append(own_mean)
+            runs["own_max"].append(own_max)
             runs["mean"].append(mean)
             runs["max"].append(peak)
             runs["true_mean"].append([e.mean_pct for e in true])

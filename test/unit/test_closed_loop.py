@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from pulsatile_pump.core.closed_loop import error_series, error_table, run_closed_loop
+from pulsatile_pump.core.closed_loop import error_series, error_table, own_error_series, run_closed_loop
 from pulsatile_pump.core.control.modes import make_controller
 from pulsatile_pump.core.errors import PumpConfigError
 from pulsatile_pump.core.model import paper_model
@@ -65,3 +65,26 @@ def test_rate_mismatch_is_refused_naming_both_rates():
     rig = SimulatedRig(paper_model(), RigConfig(sample_rate_hz=500.0))
     with pytest.raises(PumpConfigError, match="rig.sample_rate_hz.*1000"):
         run_closed_loop(rig, CountingController(), 1)
+
+
+def test_own_error_takes_out_exactly_the_sensor_noise():
+    """Replaying the applied duty without noise gives the noisy run's flow minus its noise."""
+    config = RigConfig(noise_rms_lpm=0.01, seed=3)
+    controller = make_controller("paper", paper_model(), WAVEFORM)
+    results = run_closed_loop(SimulatedRig(paper_model(), config), controller, 3)
+    quiet = RigConfig(noise_rms_lpm=0.0, seed=3)
+    reference = controller.reference_lpm
+    own_mean, own_max = own_error_series(results, SimulatedRig(paper_model(), quiet), reference)
+    noise = 0.01 * np.random.default_rng(3).standard_normal(3 * controller.reference_lpm.size)
+    clean = np.concatenate([r.flow_lpm for r in results]) - noise
+    from pulsatile_pump.core.metrics import period_error
+
+    for k in range(3):
+        expected = period_error(clean[k * 1000:(k + 1) * 1000], controller.reference_lpm, 1000.0)
+        assert own_mean[k] == pytest.approx(expected.mean_pct, rel=1e-9)
+        assert own_max[k] == pytest.approx(expected.max_pct, rel=1e-9)
+    # a noiseless run's own error is its measured error
+    fresh = make_controller("paper", paper_model(), WAVEFORM)
+    results = run_closed_loop(SimulatedRig(paper_model(), quiet), fresh, 2)
+    own_mean, _ = own_error_series(results, SimulatedRig(paper_model(), quiet), reference)
+    np.testing.assert_allclose(own_mean, error_series(results)[0], rtol=1e-12)

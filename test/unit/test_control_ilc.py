@@ -6,7 +6,7 @@ no wind-up where the reference is out of reach, bad settings refused naming the 
 
 import numpy as np
 import pytest
-from pulsatile_pump.core.closed_loop import error_series, run_closed_loop
+from pulsatile_pump.core.closed_loop import error_series, own_error_series, run_closed_loop
 from pulsatile_pump.core.control.ilc import IlcSettings, IterativeLearningController
 from pulsatile_pump.core.control.modes import with_quadrants
 from pulsatile_pump.core.control.optimum import constrained_optimum
@@ -193,23 +193,14 @@ def test_resonance_10_percent_away_does_not_diverge(model, factor):
     assert controller.state()["reverts"] + controller.state()["high_band_backoffs"] > 0
 
 
-def own_errors(rig_factory, results):
-    """(mean %, max %) per period of the controller's own error: the duty replayed without noise."""
-    quiet = rig_factory(noise_rms_lpm=0.0)
-    reference = optimum_reference()
-    from pulsatile_pump.core.metrics import period_error
-
-    errors = [period_error(quiet.run(r.duty).flow_lpm, reference, 1000.0) for r in results]
-    return np.array([e.mean_pct for e in errors]), np.array([e.max_pct for e in errors])
-
-
 @pytest.mark.parametrize("seed", [0, 101, 102])
 def test_four_quadrants_own_error_within_target_from_period_3(model, seed):
     """The controller's own error (the sensor's noise taken out by replaying the duty) meets the
     four-quadrant target 0.2 % / 0.6 % from period 3; the measured one adds the noise."""
     controller = IterativeLearningController(with_quadrants(model, 4), WAVEFORM)
     results = run_closed_loop(default_rig(4, seed=seed), controller, 12)
-    own_mean, own_max = own_errors(lambda **c: default_rig(4, seed=seed, **c), results)
+    own_mean, own_max = own_error_series(results, default_rig(4, seed=seed, noise_rms_lpm=0.0),
+                                         optimum_reference())
     assert np.all(own_mean[3:] <= 0.2) and np.all(own_max[3:] <= 0.6), (own_mean, own_max)
 
 

@@ -106,6 +106,21 @@ def error_series(results: list[PeriodResult]) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
+def own_error_series(
+    results: list[PeriodResult], quiet_rig: SimulatedRig, reference_lpm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(mean %, max %) per period of the controller's own error, the sensor noise taken out.
+
+    The applied duty of every period is replayed, in order, through `quiet_rig`: a fresh copy
+    of the rig the results came from with its sensor noise off (same plant, sensor filter,
+    dead band and drift). Its measured flow is what the rig's sensor showed minus its noise,
+    so the error separates what the controller leaves from what the measurement adds.
+    """
+    rate = quiet_rig.config.sample_rate_hz
+    errors = [period_error(quiet_rig.run(r.duty).flow_lpm, reference_lpm, rate) for r in results]
+    return np.array([e.mean_pct for e in errors]), np.array([e.max_pct for e in errors])
+
+
 def error_table(results: list[PeriodResult]) -> str:
     """Per-period error table in the paper's terms (text)."""
     lines = [f"{'period':>6} {'mean %':>8} {'max %':>8} {'t_max s':>8} {'mean Q err l/min':>17}"]
