@@ -20,12 +20,13 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
 
 - Learning filter: the model (Gauss-Newton on the lifted Wiener model), scaled per harmonic
   of the period by a learning gain alpha in (0, 2): a Kalman gain on that harmonic's
-  steady-state error seen through the sensor noise (full where the error stands clearly
-  above the noise, learning_gain (0.2) where it is the noise; the noise learned into the
-  table is alpha/(2 - alpha) of it), never below one gain for the whole period that is near
-  1 while the whole error is far above the noise (start-up, a new rig). After the first
-  periods the error left sits in a few harmonics while the noise is spread over all; one
-  gain for the period learned every harmonic's noise at the gain those few needed.
+  removable error (what the full step would remove on the model) seen through the sensor
+  noise: full where the error stands clearly above the noise, learning_gain (0.2) where it
+  is the noise (the noise learned into the table is alpha/(2 - alpha) of it), never below
+  one gain for the whole period that is near 1 while the whole error is far above the noise
+  (start-up, a new rig). After the first periods the error left sits in a few harmonics
+  while the noise is spread over all; one gain for the period learned every harmonic's noise
+  at the gain those few needed.
 - Robustness (Q) filter: the input lives on a periodic cubic B-spline basis (knots every
   knot_spacing_s; nothing above about 1/(2 spacing) is learned, 25 Hz by default), the
   error is filtered at 10 Hz (noise above it is not learned), and lam damps directions the
@@ -225,16 +226,16 @@ class IterativeLearningController:
     ) -> np.ndarray:
         """Learning gain per harmonic of the period (rfft bins), a Kalman gain on its error.
 
-        Each harmonic's steady-state error is a constant the table should remove, seen each
-        period through fresh sensor noise (variance R, from the measured flow's 40-400 Hz band,
-        where the pump passes nothing). Its variance P starts at what the first learned period
-        shows above the noise (|E|^2 - R) and shrinks as periods are averaged; the gain is
-        P/(P + R), between `floor` (the period's gain) and initial_learning_gain. So a harmonic with a clear
-        error (the reference's, P's resonance) is learned in one or two periods, while the
-        harmonics that only hold noise are learned at the floor gain and take in little of it
-        (gain/(2 - gain) of its variance); one gain for the whole period learned the noise of
-        every harmonic at the gain the few needed. An error far above what P expects (a new
-        rig, a step in the load) starts that harmonic again.
+        Each harmonic's removable error is a constant the table should remove, seen each
+        period through fresh sensor noise (variance R, from the measured flow's 40-400 Hz
+        band, where the pump passes nothing). Its variance P starts at what the first learned
+        period shows above the noise (|E|^2 - R) and shrinks as periods are averaged; the gain
+        is P/(P + R), between `floor` (the period's gain) and initial_learning_gain. A harmonic
+        with a clear error (the reference's) is learned in one or two periods; one that only
+        holds noise is learned at the floor and takes in little of it (gain/(2 - gain) of its
+        variance). Above learning_bandwidth_hz no harmonic is raised above the floor (P's
+        resonance, where a clear error may be one the model's phase gets wrong). An error far
+        above what P expects (a new rig, a step in the load) starts that harmonic again.
         """
         s = self.settings
         lifted = self.lifted
