@@ -23,7 +23,7 @@
       damping: 0.7
 /**/run_to_run_supervisor:
   ros__parameters:
-    controller: paper         # paper (feed-forward + run-to-run) or ilc when the core has it
+    controller: paper         # paper (feed-forward + run-to-run), inversion or ilc (learning)
     update_mode: auto         # offset for paper mode (table once, offset per period), else table
     table_rate_hz: 1000.0
     feedforward:

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 20150000000
+    nanoseconds: 21000000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 932
+  message_count: 974
   topics_with_message_count:
   - topic_metadata:
       name: /flow
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 402
+    message_count: 420
   - topic_metadata:
       name: /duty_applied
       type: std_msgs/msg/Float64MultiArray
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 402
+    message_count: 420
   - topic_metadata:
       name: /period_start
       type: std_msgs/msg/Float64MultiArray
@@ -270,7 +270,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-    message_count: 63
+    message_count: 69
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -280,8 +280,8 @@ rosbag2_bagfile_information:
     starting_time:
       nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 20150000000
-    message_count: 932
+      nanoseconds: 21000000000
+    message_count: 974
   custom_data:
     pulsatile_pump.version: 0.1.0
     pulsatile_pump.namespace: /
@@ -376,8 +376,8 @@ rosbag2_bagfile_information:
       \  table_rate_hz: 1000.0\n    feedforward:\n      mode: paper             #\
       \ paper: (P F)^-1 with the paper's F(s); inversion when the core has it\n  \
       \    cutoff_hz: 10.0\n      damping: 0.7\n/**/run_to_run_supervisor:\n  ros__parameters:\n\
-      \    controller: paper         # paper (feed-forward + run-to-run) or ilc when\
-      \ the core has it\n    update_mode: auto         # offset for paper mode (table\
+      \    controller: paper         # paper (feed-forward + run-to-run), inversion\
+      \ or ilc (learning)\n    update_mode: auto         # offset for paper mode (table\
       \ once, offset per period), else table\n    table_rate_hz: 1000.0\n    feedforward:\n\
       \      mode: paper\n      cutoff_hz: 10.0\n      damping: 0.7\n    run_to_run:\n\
       \      gamma_counts_per_lpm: 5.0\n/**/bag_recorder:\n  ros__parameters:\n  \

@@ -347,10 +347,15 @@ def write_graph_run(
         "--timeout",
         str(timeout_s),
     ]
-    try:
-        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=timeout_s + 120.0)
-    except subprocess.TimeoutExpired as exc:
-        raise RuntimeError(f"run_graph for {path} did not end within {timeout_s + 120.0:.0f} s") from exc
+    import tempfile
+
+    # the nodes' logs go to a scratch folder, not next to the curated bag
+    with tempfile.TemporaryDirectory(prefix="sample_bag_logs_") as logs:
+        try:
+            done = subprocess.run([*command, "--log-dir", logs], env=env, capture_output=True, text=True,
+                                  timeout=timeout_s + 120.0)
+        except subprocess.TimeoutExpired as exc:
+            raise RuntimeError(f"run_graph for {path} did not end within {timeout_s + 120.0:.0f} s") from exc
     if not (path / "metadata.yaml").exists():
         raise RuntimeError(
             f"run_graph left no closed bag at {path} (exit {done.returncode}): {done.stdout[-1500:]}"

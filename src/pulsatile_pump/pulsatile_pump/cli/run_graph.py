@@ -398,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="lockstep",
         help="simulated pump: lockstep (faster than real time) or realtime",
     )
-    parser.add_argument("--controller", default="paper", help="paper or ilc (when the core has it)")
+    parser.add_argument("--controller", default="paper", help="paper, inversion or ilc")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
     parser.add_argument("--bag", default="", help="bag directory (default bags/run_<time>)")
     parser.add_argument("--model", default="", help="model parameters file (default config/model.yaml)")
@@ -412,6 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--seed", type=int, default=None, help="simulated rig noise seed")
     parser.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
+    parser.add_argument("--log-dir", default="", help="node logs and overrides (default <bag>_logs)")
     return parser
 
 
@@ -434,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
         waveform_file=args.waveform,
         seed=args.seed,
         sim_sensor=args.sim_sensor,
+        log_dir=args.log_dir,
     )
     rows, graph = run(options, args.timeout)
     return 0 if rows and not any(c not in CLEAN_EXIT for c in graph.exit_codes.values()) else 1
