@@ -22,6 +22,8 @@
   ros__parameters:
     controller: paper
     update_mode: auto
+    ilc:
+      update_delay_periods: 1  # the Arduino does not wait: an update lands one boundary later
     table_rate_hz: 1000.0
     feedforward:
       mode: paper

@@ -25,6 +25,8 @@
   ros__parameters:
     controller: paper         # paper (feed-forward + run-to-run), inversion or ilc (learning)
     update_mode: auto         # offset for paper mode (table once, offset per period), else table
+    ilc:
+      update_delay_periods: 0 # lockstep waits for each update; run_graph sets 1 for --mode realtime
     table_rate_hz: 1000.0
     feedforward:
       mode: paper

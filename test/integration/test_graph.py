@@ -257,3 +257,45 @@ def test_run_graph_command_stops_cleanly_on_ctrl_c(ros_env, tmp_path):
     assert flow["message_count"] > 20
     times = _flow_times_rosbags(bag)
     np.testing.assert_allclose(np.diff(times), 1e-3, atol=1e-9)
+
+
+def test_realtime_graph_with_ilc_plans_for_the_late_update(ros_env, rclpy_context, tmp_path):
+    """A realtime rig does not wait for the update: period k's update lands at boundary k + 2.
+
+    run_graph tells the supervisor (ilc.update_delay_periods = 1); the ILC plans for it and the
+    graph's per-period errors equal the core's runner with the same delay. Without the delay in
+    the plan the ILC chased a table it was not playing (8.7 % mean error after 30 periods).
+    """
+    from pulsatile_pump.cli.run_graph import GraphOptions, run
+    from pulsatile_pump.core import closed_loop
+    from pulsatile_pump.core.control.ilc import IlcSettings
+    from pulsatile_pump.core.model import PumpModel
+    from pulsatile_pump.core.paths import config_file
+    from pulsatile_pump.core.rig import SimulatedRig
+    from pulsatile_pump.core.waveform import FourierWaveform
+
+    modes = pytest.importorskip("pulsatile_pump.core.control.modes")
+    periods = 7
+    rows, graph = run(
+        GraphOptions(periods=periods, seed=SEED, controller="ilc", mode="realtime", record=False,
+                     bag_path=str(tmp_path / "ilc_rt")),
+        timeout_s=180.0,
+        quiet=True,
+    )
+    assert len(rows) >= periods, graph.log("run_to_run_supervisor")
+    rig = SimulatedRig.load(config_file("sim_rig.yaml"))
+    rig.reset(SEED)
+    controller = modes.make_controller(
+        "ilc",
+        PumpModel.load(config_file("model.yaml")),
+        FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")),
+        ilc=IlcSettings(update_delay_periods=1),
+    )
+    expected = closed_loop.run_closed_loop(rig, controller, periods, delay_periods=1)
+    measured = np.array([row["mean_pct"] for row in rows[:periods]])
+    core = np.array([result.error.mean_pct for result in expected])
+    print("realtime graph mean %:", measured.round(3), "core, delay 1:", core.round(3))
+    # not equal to the digit: a realtime sim_pump idles 0.1 s before period 0 (other noise, state)
+    assert np.all(measured[3:] < 0.35), measured
+    assert np.all(np.abs(measured[3:] - core[3:]) < 0.15), (measured, core)
+    assert all(code == 0 for code in graph.exit_codes.values()), graph.exit_codes

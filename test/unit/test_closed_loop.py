@@ -38,6 +38,16 @@ def test_period_k_plays_the_table_produced_after_period_k_minus_1():
         assert result.duty[0] == pytest.approx(round((0.2 + 0.01 * result.index) * 255) / 255)
 
 
+@pytest.mark.parametrize("delay", [1, 2])
+def test_a_delayed_rig_plays_the_update_of_period_k_from_period_k_plus_1_plus_delay(delay):
+    results = run_closed_loop(SimulatedRig(paper_model()), CountingController(), 6, delay_periods=delay)
+    for result in results:
+        updates_landed = max(0, result.index - delay)  # the rig repeats the opening until then
+        np.testing.assert_allclose(result.commanded_duty, 0.2 + 0.01 * updates_landed)
+    with pytest.raises(PumpConfigError, match="delay_periods"):
+        run_closed_loop(SimulatedRig(paper_model()), CountingController(), 2, delay_periods=-1)
+
+
 @pytest.mark.parametrize("mode", ["paper", "inversion", "ilc"])
 def test_same_rig_and_controller_give_identical_numbers(mode):
     def run():

@@ -240,3 +240,37 @@ def test_harmonics_that_only_hold_noise_are_learned_at_the_floor_gain(model):
     assert gains[2] > 0.9
     others = np.delete(gains[1:20], 1)
     assert np.median(others) == pytest.approx(IlcSettings().learning_gain)
+
+
+@pytest.mark.parametrize("quadrants", [1, 4])
+def test_an_update_that_lands_a_period_late_is_planned_for(model, quadrants):
+    """A realtime rig (the Arduino) plays period k's update from period k + 2. Planned for
+    (update_delay_periods = 1), the ILC reaches the targets one period later than in lockstep;
+    not planned for, it chases a table it is not playing and stays far off."""
+    target = {1: (0.3, 1.0), 4: (0.2, 0.6)}[quadrants]
+    planned = IterativeLearningController(with_quadrants(model, quadrants), WAVEFORM,
+                                          settings=IlcSettings(update_delay_periods=1))
+    results = run_closed_loop(default_rig(quadrants), planned, 30, delay_periods=1)
+    own_mean, own_max = own_error_series(results, default_rig(quadrants, noise_rms_lpm=0.0),
+                                         optimum_reference())
+    assert np.all(own_mean[4:] <= target[0]) and np.all(own_max[4:] <= target[1]), (own_mean, own_max)
+    unplanned = IterativeLearningController(with_quadrants(model, quadrants), WAVEFORM)
+    mean, _ = error_series(run_closed_loop(default_rig(quadrants), unplanned, 12, delay_periods=1))
+    assert mean[-4:].min() > 1.0, mean
+
+
+def test_a_period_not_learned_moves_the_plant_state_on(model):
+    """Periods the supervisor refuses (a spike, missing samples) are played all the same: the
+    ILC's model of the plant moves on with them and learning continues unharmed."""
+    from pulsatile_pump.core.metrics import period_error
+
+    controller = IterativeLearningController(model, WAVEFORM)
+    rig = default_rig()
+    reference = optimum_reference()
+    table, means = controller.table(), []
+    for k in range(16):
+        block = rig.run(table)
+        means.append(period_error(block.flow_lpm, reference, 1000.0).mean_pct)
+        table = controller.period_not_learned() if k % 3 == 2 else controller.update(block.flow_lpm)
+    assert np.all(np.array(means[4:]) <= 0.3), means
+    assert controller.state()["periods_learned"] == 16 - 5 - 1  # five refused, the start-up

@@ -107,6 +107,28 @@ def unpack_vector(msg: Float64MultiArray) -> np.ndarray:
     return np.asarray(msg.data, dtype=float)
 
 
+def pack_table(values: Sequence[float] | np.ndarray, update_number: int) -> Float64MultiArray:
+    """A duty table numbered by its sender: dimension label "sample;update=N".
+
+    N counts the tables the sender has published (1, 2, ...). A lockstep rig compares it with
+    the number the supervisor's period_metrics name, so an update is known to be here even
+    after a supervisor restart (which counts from 1 again). Readers that only want the
+    samples use unpack_vector and never see the label.
+    """
+    return pack_vector(values, f"sample;update={int(update_number)}")
+
+
+def table_number(msg: Float64MultiArray) -> int | None:
+    """The sender's number of a duty table (pack_table), or None for an unnumbered one."""
+    if not msg.layout.dim:
+        return None
+    for part in msg.layout.dim[0].label.split(";")[1:]:
+        key, _, value = part.partition("=")
+        if key == "update" and value.isdigit():
+            return int(value)
+    return None
+
+
 def pack_period_start(period_index: int, start_time_s: float) -> Float64MultiArray:
     """A period-start event: index and start time on the rig clock (s)."""
     return pack_vector([float(period_index), float(start_time_s)], "period_index,start_time_s")

@@ -111,6 +111,9 @@ class Graph:
             params["waveform_file"] = self.waveform_file
         if node == "run_to_run_supervisor":
             params["controller"] = o.controller
+            # a lockstep sim_pump waits at each boundary for the update; a realtime one and the
+            # Arduino do not, so an update lands one boundary later (the ILC plans for that)
+            params["ilc.update_delay_periods"] = 0 if (o.sim and o.mode == "lockstep") else 1
         if node == "sim_pump":
             files.insert(0, self.rig_file)
             params.update(mode=o.mode, max_periods=o.periods, publish_clock=o.publish_clock)

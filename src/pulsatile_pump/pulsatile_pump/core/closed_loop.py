@@ -59,8 +59,16 @@ def run_closed_loop(
     periods: int,
     warmup_periods: int = 0,
     on_period: Callable[[PeriodResult], None] | None = None,
+    delay_periods: int = 0,
 ) -> list[PeriodResult]:
-    """Play `periods` periods (after `warmup_periods` not reported), updating after each."""
+    """Play `periods` periods (after `warmup_periods` not reported), updating after each.
+
+    delay_periods D: the table an update returns after period k is played from period
+    k + 1 + D, and until then the rig repeats the table it has. 0 is the lockstep graph (the
+    rig waits at the boundary for the update); 1 is a rig that does not wait (realtime
+    sim_pump, the Arduino): period k's last samples arrive after its end, so its update
+    lands at the boundary after next.
+    """
     if abs(rig.config.sample_rate_hz - controller.rate_hz) > 1e-9:
         raise PumpConfigError(
             "rig.sample_rate_hz",
@@ -69,6 +77,8 @@ def run_closed_loop(
         )
     if int(periods) != periods or periods < 0 or int(warmup_periods) != warmup_periods or warmup_periods < 0:
         raise PumpConfigError("periods", (periods, warmup_periods), "integers >= 0")
+    if int(delay_periods) != delay_periods or not 0 <= delay_periods <= 3:
+        raise PumpConfigError("delay_periods", delay_periods, "an integer 0..3")
     model = getattr(controller, "model", None)
     if model is not None and model.actuator.duty_min < rig.plant.actuator.duty_min:
         # a four-quadrant controller on a one-quadrant pump would learn with limits it does not have
@@ -80,6 +90,7 @@ def run_closed_loop(
         )
     results: list[PeriodResult] = []
     table = np.asarray(controller.table(), dtype=float)
+    on_the_way: list[np.ndarray] = [table] * int(delay_periods)  # updates not landed yet
     for index in range(warmup_periods + periods):
         start = rig.time_s
         block = rig.run(table)
@@ -94,7 +105,8 @@ def run_closed_loop(
             results.append(result)
             if on_period is not None:
                 on_period(result)
-        table = next_table
+        on_the_way.append(next_table)
+        table = on_the_way.pop(0)
     return results
 
 

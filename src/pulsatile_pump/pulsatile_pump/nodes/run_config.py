@@ -173,6 +173,11 @@ def make_controller(values: dict[str, Any]):
     gamma = float(values["run_to_run.gamma_counts_per_lpm"])
     modes = _modes()
     if modes is not None and name in available_controllers():
+        ilc = None
+        if name == "ilc":
+            from ..core.control.ilc import IlcSettings
+
+            ilc = IlcSettings(update_delay_periods=int(values.get("ilc.update_delay_periods", 0)))
         return modes.make_controller(
             name,
             model,
@@ -181,6 +186,7 @@ def make_controller(values: dict[str, Any]):
             gamma_counts_per_lpm=gamma,
             lowpass=lowpass_from_values(values),
             bandwidth_hz=float(values["inversion.bandwidth_hz"]),
+            ilc=ilc,
         )
     if name == "paper":
         return PaperModeController(model, waveform, rate, gamma, lowpass_from_values(values))

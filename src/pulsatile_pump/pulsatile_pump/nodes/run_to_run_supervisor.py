@@ -54,6 +54,10 @@ SPECS = [
               "identical consecutive samples that mean a stuck sensor, s", 0.001, 10.0),
     ParamSpec("check.spike_threshold_lpm", 0.25, "deviation from the local median that is a spike, l/min",
               0.001, 10.0),
+    ParamSpec("ilc.update_delay_periods", 0,
+              "periods between a period's end and the boundary its update lands at, beyond the next one: "
+              "0 when the rig waits for the update (lockstep sim_pump), 1 when it does not "
+              "(realtime sim_pump, Arduino)", 0, 3),
 ]
 
 METRIC_LABELS = (
@@ -181,8 +185,8 @@ class RunToRunSupervisor(Node):
         self._publish_metrics({"period_index": float(period_index), "complete": 0.0})
 
     def _publish_table(self, table: np.ndarray) -> None:
-        self.table_pub.publish(ri.pack_vector(np.asarray(table, dtype=float)))
         self.table_sequence += 1
+        self.table_pub.publish(ri.pack_table(np.asarray(table, dtype=float), self.table_sequence))
 
     def _publish_offset(self, offset: float) -> None:
         self.offset_pub.publish(Float64(data=float(offset)))
@@ -311,6 +315,7 @@ class RunToRunSupervisor(Node):
                     self._publish_table(table)
                 row["learned"] = 1.0
             else:
+                self._not_learned()
                 row["learned"] = 0.0
         if not period.ok or period.missing == n:
             reasons = "; ".join(period.problems) or "no samples"
@@ -321,6 +326,16 @@ class RunToRunSupervisor(Node):
         row["compute_ms"] = 1e3 * (time.perf_counter() - began)
         self.periods_done += 1
         self._publish_metrics(row)
+
+    def _not_learned(self) -> None:
+        """A played period the controller must not learn from: it still moves its plant state on.
+
+        Controllers that track the rig's state (the ILC) get told, and their table for the state
+        the rig is now in goes out; the others keep what they have.
+        """
+        skip = getattr(self.controller, "period_not_learned", None)
+        if skip is not None and not self.offset_mode:
+            self._publish_table(skip())
 
     def _publish_status(self) -> None:
         self.status_pub.publish(

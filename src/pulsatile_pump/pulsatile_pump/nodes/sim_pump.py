@@ -131,6 +131,8 @@ class SimPump(Node):
         self.tables_received = 0
         self.offsets_received = 0
         self.acks: dict[int, tuple[int, int]] = {}
+        self.last_table_number = 0  # the sender's number of the newest duty table (ri.pack_table)
+        self.numbered_tables = True  # cleared once an unnumbered table comes (counts then)
         self._boundary_wall: dict[int, float] = {}  # period -> wall time its last sample went out
         self.lockstep_timeouts = 0
         self.last_error = ""
@@ -199,6 +201,9 @@ class SimPump(Node):
         table = ri.unpack_vector(msg)
         with self._cond:
             self.tables_received += 1
+            number = ri.table_number(msg)
+            self.numbered_tables &= number is not None
+            self.last_table_number = number if number is not None else self.tables_received
             if self._valid_duty(table, "duty_table"):
                 if self.state == "table":
                     self.pending_table = table
@@ -470,7 +475,17 @@ class SimPump(Node):
         if index == -1:  # the opening table and offset are latched: both must be here
             return self.tables_received >= 1 and self.offsets_received >= 1
         ack = self.acks.get(index)
-        return ack is not None and self.tables_received >= ack[0] and self.offsets_received >= ack[1]
+        if ack is None:
+            return False
+        if self.numbered_tables:
+            # the update is here when the newest table is the one the supervisor names. A
+            # restarted supervisor numbers from 1 again: comparing with the tables received
+            # since the pump started would pass before its first table arrived, and every
+            # update would then land a period late
+            tables_here = self.last_table_number == ack[0]
+        else:
+            tables_here = self.tables_received >= ack[0]
+        return tables_here and self.offsets_received >= ack[1]
 
     # -- status -----------------------------------------------------------------------------
 

@@ -53,6 +53,7 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,6 +91,7 @@ class IlcSettings:
     start_up_regularisation: float = 1e-2
     skip_periods: int = 1
     learning_iterations: int = 1
+    update_delay_periods: int = 0
 
     def __post_init__(self) -> None:
         low, high = LEARNING_GAIN_RANGE
@@ -120,6 +122,9 @@ class IlcSettings:
         require_range("ilc.transient_iterations", self.transient_iterations, 1, 10)
         require_range("ilc.skip_periods", self.skip_periods, 0, 100)
         require_range("ilc.learning_iterations", self.learning_iterations, 1, 10)
+        if int(self.update_delay_periods) != self.update_delay_periods:
+            raise PumpConfigError("ilc.update_delay_periods", self.update_delay_periods, "an integer 0..3")
+        require_range("ilc.update_delay_periods", self.update_delay_periods, 0, 3)
 
 
 class IterativeLearningController:
@@ -173,11 +178,20 @@ class IterativeLearningController:
         self.coefficients = self.lifted.optimise(
             self.reference_lpm, z0, self.settings.initial_iterations, self.settings.regularisation
         )
-        self.correction = self.lifted.transient_correction(
+        start_up = self.lifted.transient_correction(
             self.coefficients, self.start_state, self.reference_lpm, self.settings.start_up_regularisation,
             iterations=4, trial_weight=self.settings.start_up_trial_weight,
             lower_duty=float(model.effective_duty(max(0.0, actuator.duty_min))),
         )
+        # what the rig plays in the periods ahead, oldest first (coefficients incl. the transient
+        # correction): with update_delay_periods D an update lands D periods after the next
+        # boundary, and until a new table lands the rig repeats the one it has
+        # The start-up correction is for one period from rest; a rig that repeats the opening
+        # table until the first update lands (D > 0) would replay it on a moving pump (7 % mean
+        # error in period 1 instead of 1 %), so then the opening table is the periodic one.
+        delay = int(self.settings.update_delay_periods)
+        opening = self.coefficients + (start_up if delay == 0 else 0.0)
+        self._committed: deque[np.ndarray] = deque([opening] * (1 + delay))
         self.initial_mean_duty = float(self.lifted.duty(self.coefficients).mean())
         self.periods_learned = 0
         self.periods_seen = 0
@@ -331,13 +345,19 @@ class IterativeLearningController:
         return True
 
     def table(self) -> np.ndarray:
-        """Duty table to play next period (within the actuator's limits by construction).
+        """Duty table to publish now (within the actuator's limits by construction).
+
+        It is played in the period after next boundary's when update_delay_periods is 0 (the
+        rig waits for the update, as the lockstep simulation does), D periods later otherwise.
 
         The learning works on the effective duty (the dead band taken out); the table is its
         inverse, so the commanded duty steps across the dead band where the effective one
         passes the zero-flow point.
         """
-        effective = self.lifted.duty(self.coefficients + self.correction)
+        return self._duty_of(self._committed[-1])
+
+    def _duty_of(self, coefficients: np.ndarray) -> np.ndarray:
+        effective = self.lifted.duty(coefficients)
         return self.model.actuator.clip(self.model.duty_for_effective(effective))
 
     def update(self, measured_lpm: np.ndarray) -> np.ndarray:
@@ -349,10 +369,13 @@ class IterativeLearningController:
                 "measured_lpm", f"shape {measured.shape}", f"{self.reference_lpm.size} finite samples"
             )
         lifted = self.lifted
-        played = self.model.actuator.quantise(self.table())
+        played_coefficients = self._committed.popleft()
+        played = self.model.actuator.quantise(self._duty_of(played_coefficients))
         # steady-state estimate for z: the model's periodic flow plus what the model missed
-        # in the period just played (measured minus its trial prediction from the start state)
-        predicted = lifted.flow(self.coefficients + self.correction, self.start_state)
+        # in the period just played (measured minus its trial prediction from the start state;
+        # with a delayed update the table played is an older one than z, which is why the
+        # estimate is built for z rather than taken from the measured error as it is)
+        predicted = lifted.flow(played_coefficients, self.start_state)
         missed = lifted.filtered(measured - predicted)
         expected = lifted.filtered(lifted.flow(self.coefficients)) + missed
         error = lifted.relative_error_rows(expected, self.reference_lpm)
@@ -388,12 +411,36 @@ class IterativeLearningController:
             self.last_active_bounds = int(np.sum(pressed))
         self.periods_seen += 1
         self.start_state = lifted.next_state(self.start_state, played)
-        self.correction = lifted.transient_correction(
-            self.coefficients, self.start_state, self.reference_lpm, self.settings.regularisation,
-            trial_weight=self.settings.transient_weight, iterations=self.settings.transient_iterations,
-        )
+        self._commit_next()
         self.last_update_s = time.perf_counter() - started
         self.last_update_cpu_s = time.thread_time() - started_cpu
+        return self.table()
+
+    def _commit_next(self) -> None:
+        """The next table: z plus the transient correction from the state it will start in."""
+        lifted = self.lifted
+        state = self.start_state
+        for ahead in self._committed:  # tables already on their way play first
+            state = lifted.next_state(state, self.model.actuator.quantise(self._duty_of(ahead)))
+        correction = lifted.transient_correction(
+            self.coefficients, state, self.reference_lpm, self.settings.regularisation,
+            trial_weight=self.settings.transient_weight, iterations=self.settings.transient_iterations,
+        )
+        self._committed.append(self.coefficients + correction)
+
+    def period_not_learned(self) -> np.ndarray:
+        """A period was played but not measured well enough to learn from (the supervisor's
+        checks refused it): the rig repeated what it had, so the plant state moves on with it.
+
+        Without this the model's state would lag the rig by a period after every skipped one,
+        and the next transient correction would be aimed at the wrong state. Returns the table
+        to publish (the same learned table, corrected for the state it will start in).
+        """
+        played_coefficients = self._committed.popleft()
+        played = self.model.actuator.quantise(self._duty_of(played_coefficients))
+        self.start_state = self.lifted.next_state(self.start_state, played)
+        self.periods_seen += 1
+        self._commit_next()
         return self.table()
 
     def state(self) -> dict[str, float | int | str]:
