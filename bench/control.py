@@ -39,6 +39,7 @@ from pulsatile_pump.core.control.figures import (  # noqa: E402
     feedforward_figure,
     measured_vs_target_figure,
 )
+from pulsatile_pump.core.control.ilc import IlcSettings  # noqa: E402
 from pulsatile_pump.core.control.inversion import periodic_inversion_duty  # noqa: E402
 from pulsatile_pump.core.control.modes import make_controller, with_quadrants  # noqa: E402
 from pulsatile_pump.core.control.optimum import constrained_optimum  # noqa: E402
@@ -206,6 +207,23 @@ def main() -> None:
                       f"{optimum.error.mean_pct:5.2f}/{optimum.error.max_pct:<5.2f} "
                       f"{PAPER_MEAN_ERROR_PCT:4.1f}/{PAPER_MAX_ERROR_PCT:<4.1f} "
                       f"{summary['update_ms_median']:7.2f}")
+
+    # A rig that does not wait for the update (realtime, the Arduino): it lands a period late.
+    print("\nILC, default rig, update landing one period late (realtime rig), planned for vs not")
+    report["delayed_update"] = {}
+    for quadrants in (1, 4):
+        for planned in (True, False):
+            settings = IlcSettings(update_delay_periods=1 if planned else 0)
+            quad_model = with_quadrants(model, quadrants)
+            controller = make_controller("ilc", quad_model, waveform, rate, ilc=settings)
+            results = run_closed_loop(scenarios[0].rig(quadrants), controller, periods, delay_periods=1)
+            mean, peak = error_series(results)
+            label = f"q{quadrants}/{'planned' if planned else 'not planned'}"
+            report["delayed_update"][label] = {"mean_pct": mean.round(4).tolist(),
+                                               "max_pct": peak.round(4).tolist()}
+            cells = " ".join(f"{m:.2f}/{x:.2f}" for m, x in zip(mean[:7], peak[:7], strict=True))
+            print(f"  {label:<16} periods 0-6: {cells}; steady mean {mean[6:].mean():.3f} %, "
+                  f"worst max {peak[6:].max():.2f} %")
 
     # ILC with the rig's noise off, against the constrained optimum (default rig).
     print("\nILC, default rig, noise off, vs the constrained optimum on the true plant")
