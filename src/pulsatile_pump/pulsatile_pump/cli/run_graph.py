@@ -159,11 +159,13 @@ class Graph:
 
     # -- life cycle -----------------------------------------------------------------------------
 
-    def start(self, before_rig=None) -> None:
+    def start(self, before_rig=None, before_pump=None) -> None:
         """Start every node in its own process group (Ctrl-C reaches only run_graph).
 
         The rig's nodes start last, after before_rig() returns (e.g. once a monitor sees the
-        supervisor), so nothing the rig publishes at full speed goes out before its readers.
+        supervisor), so nothing the rig publishes at full speed goes out before its readers;
+        before_pump() runs between the flow sensor and the pump (a lockstep pump runs tens of
+        times faster than real time: the sensor's flow must reach the recorder from the start).
         """
         self.log_dir.mkdir(parents=True, exist_ok=True)
         rig_nodes = ("flow_sensor", "arduino_bridge", "sim_pump")  # the sensor before the pump
@@ -172,6 +174,8 @@ class Graph:
         if before_rig is not None and before_rig() is False and self.failed():
             return  # a controller node died: do not start the pump
         for node in [n for n in rig_nodes if n in self.node_names()]:
+            if node == "sim_pump" and "flow_sensor" in self.processes and before_pump is not None:
+                before_pump()
             self._start_node(node)
 
     def _start_node(self, node: str) -> None:
@@ -335,8 +339,12 @@ def run(
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     started = time.monotonic()
     try:
+        def died() -> bool:
+            return bool(graph.failed())
+
         graph.start(
-            lambda: monitor.wait_for_publishers(("period_metrics",), 60.0, abort=lambda: bool(graph.failed()))
+            lambda: monitor.wait_for_publishers(("period_metrics",), 60.0, abort=died),
+            before_pump=lambda: monitor.wait_for_publishers(("flow",), 60.0, abort=died),
         )
         if not quiet:
             print(f"graph: {', '.join(graph.node_names())}; logs in {graph.log_dir}", flush=True)
