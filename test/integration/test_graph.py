@@ -146,10 +146,10 @@ def test_bag_metadata_carries_run_parameters_and_version(graph_run):
     )
 
 
-def test_graph_with_ilc_equals_core_closed_loop(ros_env, rclpy_context, tmp_path):
-    """ILC (table mode: a new duty_table every period) through the graph gives the core's numbers."""
-    from pulsatile_pump.cli.run_graph import GraphOptions, run
+def core_ilc_results(periods: int, delay_periods: int = 0):
+    """The core's runner with the ILC on the default rig (seed SEED), the graph's model file."""
     from pulsatile_pump.core import closed_loop
+    from pulsatile_pump.core.control.ilc import IlcSettings
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.core.paths import config_file
     from pulsatile_pump.core.rig import SimulatedRig
@@ -158,7 +158,23 @@ def test_graph_with_ilc_equals_core_closed_loop(ros_env, rclpy_context, tmp_path
     modes = pytest.importorskip("pulsatile_pump.core.control.modes")
     if "ilc" not in modes.MODES:
         pytest.skip("no ILC in this core")
+    rig = SimulatedRig.load(config_file("sim_rig.yaml"))
+    rig.reset(SEED)
+    controller = modes.make_controller(
+        "ilc",
+        PumpModel.load(config_file("model.yaml")),
+        FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")),
+        ilc=IlcSettings(update_delay_periods=delay_periods),
+    )
+    return closed_loop.run_closed_loop(rig, controller, periods, delay_periods=delay_periods)
+
+
+def test_graph_with_ilc_equals_core_closed_loop(ros_env, rclpy_context, tmp_path):
+    """ILC (table mode: a new duty_table every period) through the graph gives the core's numbers."""
+    from pulsatile_pump.cli.run_graph import GraphOptions, run
+
     periods = 4
+    expected = core_ilc_results(periods)
     rows, graph = run(
         GraphOptions(
             periods=periods, seed=SEED, controller="ilc", record=False, bag_path=str(tmp_path / "ilc")
@@ -167,14 +183,6 @@ def test_graph_with_ilc_equals_core_closed_loop(ros_env, rclpy_context, tmp_path
         quiet=True,
     )
     assert len(rows) >= periods, graph.log("run_to_run_supervisor")
-    rig = SimulatedRig.load(config_file("sim_rig.yaml"))
-    rig.reset(SEED)
-    controller = modes.make_controller(
-        "ilc",
-        PumpModel.load(config_file("model.yaml")),
-        FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")),
-    )
-    expected = closed_loop.run_closed_loop(rig, controller, periods)
     for row, result in zip(rows[:periods], expected, strict=True):
         assert row["mean_pct"] == pytest.approx(result.error.mean_pct, rel=1e-9)
         assert row["max_pct"] == pytest.approx(result.error.max_pct, rel=1e-9)
@@ -267,15 +275,9 @@ def test_realtime_graph_with_ilc_plans_for_the_late_update(ros_env, rclpy_contex
     the plan the ILC chased a table it was not playing (8.7 % mean error after 30 periods).
     """
     from pulsatile_pump.cli.run_graph import GraphOptions, run
-    from pulsatile_pump.core import closed_loop
-    from pulsatile_pump.core.control.ilc import IlcSettings
-    from pulsatile_pump.core.model import PumpModel
-    from pulsatile_pump.core.paths import config_file
-    from pulsatile_pump.core.rig import SimulatedRig
-    from pulsatile_pump.core.waveform import FourierWaveform
 
-    modes = pytest.importorskip("pulsatile_pump.core.control.modes")
     periods = 7
+    expected = core_ilc_results(periods, delay_periods=1)
     rows, graph = run(
         GraphOptions(periods=periods, seed=SEED, controller="ilc", mode="realtime", record=False,
                      bag_path=str(tmp_path / "ilc_rt")),
@@ -283,15 +285,6 @@ def test_realtime_graph_with_ilc_plans_for_the_late_update(ros_env, rclpy_contex
         quiet=True,
     )
     assert len(rows) >= periods, graph.log("run_to_run_supervisor")
-    rig = SimulatedRig.load(config_file("sim_rig.yaml"))
-    rig.reset(SEED)
-    controller = modes.make_controller(
-        "ilc",
-        PumpModel.load(config_file("model.yaml")),
-        FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")),
-        ilc=IlcSettings(update_delay_periods=1),
-    )
-    expected = closed_loop.run_closed_loop(rig, controller, periods, delay_periods=1)
     measured = np.array([row["mean_pct"] for row in rows[:periods]])
     core = np.array([result.error.mean_pct for result in expected])
     print("realtime graph mean %:", measured.round(3), "core, delay 1:", core.round(3))

@@ -34,7 +34,7 @@ from ..core.errors import PumpConfigError
 from ..protocol.messages import Q15_FULL, PeriodEvent, Status, q15_to_duty
 from ..protocol.session import Limits, PumpSession
 from ..protocol.table import table_to_q15
-from .common import ParameterGuard, ParamSpec, run_node
+from .common import LatchedStop, ParameterGuard, ParamSpec, run_node
 
 SPECS = [
     ParamSpec("port", "/dev/ttyACM0", "serial device of the Arduino (the harness's pty link in tests)"),
@@ -93,8 +93,7 @@ class ArduinoBridge(LifecycleNode):
         self.session: PumpSession | None = None
         self._refusals = 0
         self._last_refusal = ""
-        self.stop_latched = False
-        self._held: dict[str, Any] = {}  # what the topics asked for while the stop was latched
+        self.latched_stop = LatchedStop()  # latched by the stop service until resume
         self._closing = False
         self.pub_period = self.create_publisher(Float64MultiArray, ri.PERIOD_START, ri.EVENT_QOS)
         self.pub_status = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
@@ -219,9 +218,8 @@ class ArduinoBridge(LifecycleNode):
     # -- topics and services --------------------------------------------------------------
     def _hold_if_stopped(self, kind: str, msg: Any) -> bool:
         """While a stop is latched nothing on the topics restarts the pump: keep it for resume."""
-        if not self.stop_latched:
+        if not self.latched_stop.hold(kind, msg):
             return False
-        self._held[kind] = msg
         self._refuse(kind, "stop is latched (call the resume service)")
         return True
 
@@ -284,7 +282,7 @@ class ArduinoBridge(LifecycleNode):
             response.success = False
             response.message = "not configured: no port open (the firmware boots at duty 0)"
             return response
-        self.stop_latched = True  # before the request: nothing arriving meanwhile restarts the pump
+        self.latched_stop.latched = True  # before the request: nothing arriving meanwhile restarts the pump
         ok = session.request_stop(wait_s=1.0)
         response.success = ok
         response.message = "duty 0, playback stopped; latched until resume" if ok else (
@@ -294,15 +292,10 @@ class ArduinoBridge(LifecycleNode):
 
     def _on_resume(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Clear a latched stop and apply what was asked for meanwhile (offset before table)."""
-        self.stop_latched = False
-        held, self._held = self._held, {}
         handlers = {"duty_offset": self._on_offset, "duty_table": self._on_table,
                     "duty_command": self._on_duty, "play_once_table": self._on_once}
-        for kind in ("duty_offset", "duty_table", "play_once_table", "duty_command"):
-            if kind in held:
-                handlers[kind](held[kind])
+        response.message = self.latched_stop.release(handlers)
         response.success = True
-        response.message = "resumed" + (f": applied {', '.join(sorted(held))}" if held else "")
         return response
 
     def _on_save(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
@@ -333,7 +326,7 @@ class ArduinoBridge(LifecycleNode):
         self.pub_status.publish(
             ri.status_message(
                 node=self.get_name(), state=self._state_label(), refusals=self._refusals,
-                last_refusal=self._last_refusal, stop_latched=self.stop_latched, **summary,
+                last_refusal=self._last_refusal, stop_latched=self.latched_stop.latched, **summary,
             )
         )
 

@@ -299,6 +299,37 @@ RIG_RANGES: dict[str, tuple[float | None, float | None]] = {
 """Per-field bounds of the simulated rig's parameters (RigConfig checks the rest)."""
 
 
+class LatchedStop:
+    """The pump nodes' latched stop: while latched, nothing on the rig topics restarts the pump.
+
+    Requests that arrive meanwhile are kept (the newest of each kind) and replayed by
+    release(), offset before table so the table starts with its offset. One mechanism for
+    arduino_bridge and sim_pump, whose stop/resume services must behave alike.
+    """
+
+    ORDER = ("duty_offset", "duty_table", "play_once_table", "duty_command")
+
+    def __init__(self) -> None:
+        self.latched = False
+        self._held: dict[str, Any] = {}
+
+    def hold(self, kind: str, msg: Any) -> bool:
+        """True (and the message kept for release) while the stop is latched."""
+        if not self.latched:
+            return False
+        self._held[kind] = msg
+        return True
+
+    def release(self, handlers: Mapping[str, Callable[[Any], None]]) -> str:
+        """Clear the stop and hand each held request to its handler; the service's message."""
+        self.latched = False
+        held, self._held = self._held, {}
+        for kind in self.ORDER:
+            if kind in held:
+                handlers[kind](held[kind])
+        return "resumed" + (f": applied {', '.join(sorted(held))}" if held else "")
+
+
 def make_executor():
     """The events executor when this rclpy has it (lower latency and CPU), else single-threaded.
 

@@ -36,6 +36,7 @@ from ..core.rig import RigConfig, SimulatedRig
 from .common import (
     MODEL_RANGES,
     RIG_RANGES,
+    LatchedStop,
     ParameterGuard,
     ParamSpec,
     StartupError,
@@ -136,8 +137,7 @@ class SimPump(Node):
         self._boundary_wall: dict[int, float] = {}  # period -> wall time its last sample went out
         self.lockstep_timeouts = 0
         self.last_error = ""
-        self.stop_latched = False
-        self._held: dict[str, Any] = {}  # commands that arrived while the stop was latched
+        self.latched_stop = LatchedStop()  # latched by the stop service until resume
         self.latencies_s: deque[float] = deque(maxlen=1000)
         self.wall_start = time.monotonic()
         self.wall_end: float | None = None
@@ -188,10 +188,9 @@ class SimPump(Node):
         return True
 
     def _hold_if_stopped(self, kind: str, msg: Any) -> bool:
-        """While a stop is latched nothing restarts the pump: keep the request for `resume`."""
-        if not self.stop_latched:
+        """While a stop is latched nothing on the topics restarts the pump: keep it for resume."""
+        if not self.latched_stop.hold(kind, msg):
             return False
-        self._held[kind] = msg
         self._error(f"{kind} held: stop is latched (call the resume service)")
         return True
 
@@ -265,7 +264,7 @@ class SimPump(Node):
         with self._cond:
             self.state, self.table, self.pending_table, self.once = "idle", None, None, None
             self.pending_offset, self.offset, self.command_duty, self.position = None, 0.0, 0.0, 0
-            self.stop_latched = True
+            self.latched_stop.latched = True
             self._cond.notify_all()
         response.success = True
         response.message = "duty 0 from the next sample, table playback stopped; latched until resume"
@@ -274,15 +273,10 @@ class SimPump(Node):
 
     def _on_resume(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Clear a latched stop and apply what was asked for meanwhile (offset before table)."""
-        self.stop_latched = False
-        held, self._held = self._held, {}
         handlers = {"duty_offset": self._on_offset, "duty_table": self._on_table,
                     "duty_command": self._on_command, "play_once_table": self._on_play_once}
-        for kind in ("duty_offset", "duty_table", "play_once_table", "duty_command"):
-            if kind in held:
-                handlers[kind](held[kind])
+        response.message = self.latched_stop.release(handlers)
         response.success = True
-        response.message = "resumed" + (f": applied {', '.join(sorted(held))}" if held else "")
         self.get_logger().info(response.message)
         return response
 
@@ -503,7 +497,7 @@ class SimPump(Node):
             "tables_received": self.tables_received,
             "offsets_received": self.offsets_received,
             "lockstep_timeouts": self.lockstep_timeouts,
-            "stop_latched": self.stop_latched,
+            "stop_latched": self.latched_stop.latched,
             "speed_x_real_time": self.rig.time_s / wall if wall > 0 else 0.0,
             "update_latency_mean_ms": float(1e3 * lat.mean()) if lat.size else None,
             "update_latency_max_ms": float(1e3 * lat.max()) if lat.size else None,

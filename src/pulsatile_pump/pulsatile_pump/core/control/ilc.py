@@ -347,8 +347,8 @@ class IterativeLearningController:
     def table(self) -> np.ndarray:
         """Duty table to publish now (within the actuator's limits by construction).
 
-        It is played in the period after next boundary's when update_delay_periods is 0 (the
-        rig waits for the update, as the lockstep simulation does), D periods later otherwise.
+        Played from the next boundary when update_delay_periods is 0 (the rig waits for the
+        update, as the lockstep simulation does), D periods later otherwise.
 
         The learning works on the effective duty (the dead band taken out); the table is its
         inverse, so the commanded duty steps across the dead band where the effective one
@@ -370,7 +370,6 @@ class IterativeLearningController:
             )
         lifted = self.lifted
         played_coefficients = self._committed.popleft()
-        played = self.model.actuator.quantise(self._duty_of(played_coefficients))
         # steady-state estimate for z: the model's periodic flow plus what the model missed
         # in the period just played (measured minus its trial prediction from the start state;
         # with a delayed update the table played is an older one than z, which is why the
@@ -409,9 +408,7 @@ class IterativeLearningController:
             # limits the period's optimum presses against (where the reference is out of reach)
             pressed = (target <= lifted.lower + 1e-6) | (target >= lifted.upper - 1e-6)
             self.last_active_bounds = int(np.sum(pressed))
-        self.periods_seen += 1
-        self.start_state = lifted.next_state(self.start_state, played)
-        self._commit_next()
+        self._played(played_coefficients)
         self.last_update_s = time.perf_counter() - started
         self.last_update_cpu_s = time.thread_time() - started_cpu
         return self.table()
@@ -436,12 +433,15 @@ class IterativeLearningController:
         and the next transient correction would be aimed at the wrong state. Returns the table
         to publish (the same learned table, corrected for the state it will start in).
         """
-        played_coefficients = self._committed.popleft()
+        self._played(self._committed.popleft())
+        return self.table()
+
+    def _played(self, played_coefficients: np.ndarray) -> None:
+        """A period played with these coefficients is over: move the plant state on, commit the next."""
         played = self.model.actuator.quantise(self._duty_of(played_coefficients))
         self.start_state = self.lifted.next_state(self.start_state, played)
         self.periods_seen += 1
         self._commit_next()
-        return self.table()
 
     def state(self) -> dict[str, float | int | str]:
         """Plain-data state for status topics."""
