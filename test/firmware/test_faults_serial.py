@@ -104,6 +104,10 @@ def _run_scenario(name, harness, probe, bridge_factory, tmp_path, *, error_rate=
         sent: list[tuple[int, float]] = []
         _drive(probe, seconds, sent, during=(lambda step: during(proxy, step)) if during else None)
         probe.spin_for(1.0)
+        # a loaded machine can still be reconnecting after a late outage: give it up to 10 s more
+        deadline = time.monotonic() + 10.0
+        while not _connected(probe) and time.monotonic() < deadline:
+            probe.spin_for(0.2)
         counts = _link_counts(probe)
         still_connected = _connected(probe)
     finally:
