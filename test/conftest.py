@@ -9,5 +9,6 @@ os.environ.setdefault("ROS_DOMAIN_ID", "42")
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE_SRC = REPO / "src" / "pulsatile_pump"
-if str(PACKAGE_SRC) not in sys.path:
-    sys.path.insert(0, str(PACKAGE_SRC))
+for path in (PACKAGE_SRC, REPO / "test"):
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from domains import domain_id
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "firmware" / "harness"))
@@ -20,7 +21,7 @@ sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
 import simharness  # noqa: E402
 from pulsatile_pump.protocol.link import SerialLink  # noqa: E402
 
-ROS_DOMAIN = 63
+ROS_DOMAIN = domain_id(63)
 ROS_ENV = {
     "ROS_DOMAIN_ID": str(ROS_DOMAIN),
     "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",

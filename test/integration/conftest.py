@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import pytest
+from domains import domain_id
 
 _DOMAINS = itertools.cycle(range(80, 90))
 SHM = Path("/dev/shm")
@@ -63,7 +64,7 @@ def clean_shm(before: set[str]) -> list[str]:
 @pytest.fixture(scope="module")
 def ros_domain(request) -> int:
     """This module's domain id; sets ROS_DOMAIN_ID / LOCALHOST in os.environ for the module."""
-    domain = int(getattr(request.module, "ROS_DOMAIN_ID", 0) or next(_DOMAINS))
+    domain = domain_id(int(getattr(request.module, "ROS_DOMAIN_ID", 0) or next(_DOMAINS)))
     saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from domains import domain_id
 from pulsatile_pump.core.model import PumpModel
 
 REPO = Path(__file__).resolve().parents[2]
-DOMAIN = "70"
+DOMAIN = str(domain_id(70))
 
 pytestmark = pytest.mark.skipif(
     not (REPO / "src/pulsatile_pump/pulsatile_pump/nodes/sim_pump.py").exists(),

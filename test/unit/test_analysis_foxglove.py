@@ -15,13 +15,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from domains import domain_id
 from mcap.reader import make_reader
 from pulsatile_pump.analysis import foxglove_view as fv
 from pulsatile_pump.analysis.bag_reader import read_run
 from pulsatile_pump.core.paths import config_file, repo_root
 
 SAMPLES = (repo_root() or Path.cwd()) / "bags" / "samples"
-DOMAIN_ID = 75
+DOMAIN_ID = domain_id(75)
 SCHEMAS = {fv.FLOW_CHANNEL: fv.FLOW_SCHEMA, fv.DUTY_CHANNEL: fv.DUTY_SCHEMA}
 
 

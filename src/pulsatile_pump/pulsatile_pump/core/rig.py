@@ -3,7 +3,8 @@
 Signal path per 1 kHz sample (duty held over the sample, ZOH):
   duty -> firmware quantisation and limits -> motor dead band -> slow gain drift (the fluid
   warming up) -> P(s) -> pump flow map (log, mirrored for reverse rotation) -> Transonic
-  output filter (Butterworth, 160 Hz) -> sensor noise (white, l/min rms) -> measured flow.
+  output filter (Butterworth, 160 Hz) -> sensor delay (core.sensor) -> sensor noise (white,
+  l/min rms) -> measured flow.
 Everything is vectorised over blocks with persistent filter states, so a period of 1000
 samples costs tens of microseconds; seeded, so a run is reproducible sample by sample
 whatever block sizes it is played in.
@@ -20,6 +21,7 @@ from scipy import signal
 
 from .errors import PumpConfigError, require_range
 from .model import PumpModel
+from .sensor import MAX_SENSOR_DELAY_S, SensorDynamics, SensorLine
 from .yaml_io import dataclass_from_parameters, read_ros_parameters, write_ros_parameters
 
 
@@ -30,6 +32,7 @@ class RigConfig:
     sample_rate_hz: float = 1000.0
     sensor_cutoff_hz: float = 160.0
     sensor_filter_order: int = 2
+    sensor_delay_s: float = 0.0
     noise_rms_lpm: float = 0.01
     dead_band_duty: float = 0.01
     gain_drift_fraction: float = 0.0
@@ -43,6 +46,7 @@ class RigConfig:
         order = self.sensor_filter_order
         if int(order) != order or not 0 <= order <= 8:
             raise PumpConfigError("rig.sensor_filter_order", order, "an integer 0..8 (0 = off)")
+        require_range("rig.sensor_delay_s", self.sensor_delay_s, 0.0, MAX_SENSOR_DELAY_S)
         require_range("rig.noise_rms_lpm", self.noise_rms_lpm, 0.0, 1.0)
         require_range("rig.dead_band_duty", self.dead_band_duty, 0.0, 0.5, high_open=True)
         require_range("rig.gain_drift_fraction", self.gain_drift_fraction, -0.5, 0.5)
@@ -52,9 +56,16 @@ class RigConfig:
         if int(self.seed) != self.seed or self.seed < 0:
             raise PumpConfigError("rig.seed", self.seed, "an integer >= 0")
 
+    @property
+    def sensor(self) -> SensorDynamics:
+        """The flowmeter's output filter and delay as a SensorDynamics (what a lab knows of it)."""
+        return SensorDynamics(self.sensor_cutoff_hz, int(self.sensor_filter_order), self.sensor_delay_s)
+
     def without_unmodelled_effects(self) -> RigConfig:
-        """Same rig with sensor filter, dead band and drift off (noise kept)."""
-        return replace(self, sensor_filter_order=0, dead_band_duty=0.0, gain_drift_fraction=0.0)
+        """Same rig with sensor filter and delay, dead band and drift off (noise kept)."""
+        return replace(
+            self, sensor_filter_order=0, sensor_delay_s=0.0, dead_band_duty=0.0, gain_drift_fraction=0.0
+        )
 
     def to_parameters(self, prefix: str = "rig.") -> dict[str, Any]:
         """Dotted ROS parameter names and values."""
@@ -88,15 +99,7 @@ class SimulatedRig:
         b, a, _ = signal.cont2discrete((plant.numerator, plant.denominator), self.dt_s, method="zoh")
         self._plant_b = np.atleast_1d(np.squeeze(b))
         self._plant_a = np.atleast_1d(np.squeeze(a))
-        if self.config.sensor_filter_order > 0:
-            self._sensor_sos = signal.butter(
-                int(self.config.sensor_filter_order),
-                self.config.sensor_cutoff_hz,
-                fs=self.config.sample_rate_hz,
-                output="sos",
-            )
-        else:
-            self._sensor_sos = None
+        self._sensor = SensorLine(self.config.sensor, self.config.sample_rate_hz)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -104,8 +107,7 @@ class SimulatedRig:
         self._rng = np.random.default_rng(self.config.seed if seed is None else seed)
         self._plant_state = np.zeros(max(self._plant_a.size, self._plant_b.size) - 1)
         q_rest = float(self.plant.nonlinearity.physical_flow(np.zeros(1))[0])
-        if self._sensor_sos is not None:
-            self._sensor_state = signal.sosfilt_zi(self._sensor_sos) * q_rest
+        self._sensor.reset(q_rest)
         self._samples = 0
 
     @property
@@ -151,9 +153,7 @@ class SimulatedRig:
         applied, counts = self._effective_counts(duty, t)
         x, self._plant_state = signal.lfilter(self._plant_b, self._plant_a, counts, zi=self._plant_state)
         true_flow = self.plant.nonlinearity.physical_flow(x)
-        measured = true_flow
-        if self._sensor_sos is not None:
-            measured, self._sensor_state = signal.sosfilt(self._sensor_sos, true_flow, zi=self._sensor_state)
+        measured = self._sensor.run(true_flow)
         if self.config.noise_rms_lpm > 0.0:
             measured = measured + self.config.noise_rms_lpm * self._rng.standard_normal(duty.size)
         self._samples += duty.size

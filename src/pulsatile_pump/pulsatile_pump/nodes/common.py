@@ -290,6 +290,7 @@ RIG_RANGES: dict[str, tuple[float | None, float | None]] = {
     "sample_rate_hz": (10.0, 100000.0),
     "sensor_cutoff_hz": (0.0, 50000.0),
     "sensor_filter_order": (0, 8),
+    "sensor_delay_s": (0.0, 0.05),
     "noise_rms_lpm": (0.0, 1.0),
     "dead_band_duty": (0.0, 0.5),
     "gain_drift_fraction": (-0.5, 0.5),

@@ -22,7 +22,7 @@ from ..rig import SimulatedRig
 from ..waveform import FourierWaveform
 from .inversion import periodic_inversion_duty
 from .lifted import LiftedWiener
-from .periodic import apply_periodic, fit_to_basis, hat_basis, sensor_filter_response
+from .periodic import apply_periodic, fit_to_basis, hat_basis
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ def constrained_optimum(
     plant = rig.plant
     plant = replace(plant, numerator=tuple(gain * v for v in plant.numerator))
     cfg = rig.config
-    sensor = sensor_filter_response(rate, cfg.sensor_cutoff_hz, cfg.sensor_filter_order)
+    sensor = cfg.sensor.response(rate)
     _, reference = waveform.sample(rate)
     basis = hat_basis(reference.size, max(8, round(waveform.period_s / spacing_s)))
     lifted = LiftedWiener(plant, rate, basis, row_step=row_step, output_response=sensor)

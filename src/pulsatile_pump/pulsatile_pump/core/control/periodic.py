@@ -41,19 +41,6 @@ def metric_filter_response(rate_hz: float, cutoff_hz: float = 10.0, order: int =
     return response
 
 
-def sensor_filter_response(rate_hz: float, cutoff_hz: float, order: int) -> FrequencyResponse:
-    """Response of the rig's causal Butterworth sensor filter (order 0 = none)."""
-    if order == 0:
-        return lambda f: np.ones_like(np.asarray(f, dtype=float), dtype=complex)
-    sos = signal.butter(int(order), cutoff_hz, fs=rate_hz, output="sos")
-
-    def response(frequency_hz: np.ndarray) -> np.ndarray:
-        _, h = signal.sosfreqz(sos, worN=np.asarray(frequency_hz, dtype=float), fs=rate_hz)
-        return h
-
-    return response
-
-
 def zoh_plant_response(model: PumpModel, rate_hz: float) -> FrequencyResponse:
     """P as the rig plays it: zero-order hold at rate_hz, discretised exactly (counts/count)."""
     b, a, _ = signal.cont2discrete((model.numerator, model.denominator), 1.0 / rate_hz, method="zoh")
