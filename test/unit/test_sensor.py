@@ -28,7 +28,9 @@ def test_delay_is_whole_samples_and_lag_adds_up() -> None:
     assert sensor.group_delay_s(1.0) == pytest.approx(filter_only + 0.008, abs=1e-6)
 
 
-@pytest.mark.parametrize("field,kwargs", [("sensor.delay_s", {"delay_s": 0.2}), ("sensor.order", {"order": 9})])
+@pytest.mark.parametrize(
+    "field,kwargs", [("sensor.delay_s", {"delay_s": 0.2}), ("sensor.order", {"order": 9})]
+)
 def test_bad_settings_name_the_field(field: str, kwargs: dict) -> None:
     with pytest.raises(PumpConfigError, match=field.replace(".", r"\.")):
         SensorDynamics(**kwargs)
