@@ -34,3 +34,11 @@ def test_delay_is_whole_samples_and_lag_adds_up() -> None:
 def test_bad_settings_name_the_field(field: str, kwargs: dict) -> None:
     with pytest.raises(PumpConfigError, match=field.replace(".", r"\.")):
         SensorDynamics(**kwargs)
+
+
+def test_parameters_round_trip() -> None:
+    sensor = SensorDynamics(40.0, 2, 0.008)
+    assert sensor.to_parameters() == {"sensor.cutoff_hz": 40.0, "sensor.order": 2, "sensor.delay_s": 0.008}
+    assert SensorDynamics.from_parameters(sensor.to_parameters()) == sensor
+    with pytest.raises(PumpConfigError, match="sensor.delay_s"):
+        SensorDynamics.from_parameters({"sensor.delay_s": 1.0})

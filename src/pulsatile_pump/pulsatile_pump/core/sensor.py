@@ -18,12 +18,14 @@ The simulated delay is a whole number of samples (delay_s rounded at the rig's r
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 from scipy import signal
 
 from .errors import PumpConfigError, require_range
+from .yaml_io import dataclass_from_parameters
 
 TRANSONIC_FILTER_SETTINGS_HZ = (10.0, 40.0, 100.0, 160.0)
 """Output filter settings of a Transonic flowmeter's front panel (Hz)."""
@@ -47,6 +49,17 @@ class SensorDynamics:
         if self.order > 0:
             require_range("sensor.cutoff_hz", self.cutoff_hz, 0.0, low_open=True)
         require_range("sensor.delay_s", self.delay_s, 0.0, MAX_SENSOR_DELAY_S)
+
+    def to_parameters(self, prefix: str = "sensor.") -> dict[str, Any]:
+        """Dotted ROS parameter names and values (sensor.cutoff_hz, sensor.order, sensor.delay_s)."""
+        return {f"{prefix}{f.name}": getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_parameters(
+        cls, params: dict[str, Any], prefix: str = "sensor.", source: str | None = None
+    ) -> SensorDynamics:
+        """Build from dotted parameters (missing ones take the defaults: 160 Hz, order 2, no delay)."""
+        return dataclass_from_parameters(cls, params, prefix, source)
 
     def delay_samples(self, rate_hz: float) -> int:
         """The delay as the rig simulates it: whole samples at rate_hz."""
