@@ -172,6 +172,16 @@ class LiftedWiener:
         scale = self.slope_at_flow(filtered_flow_lpm[rows]) / reference_lpm[rows]
         return scale[:, None] * self.filtered_virtual_rows
 
+    def normal_factor(self, jacobian: np.ndarray, regularisation: float) -> np.ndarray:
+        """Upper Cholesky factor of J'J + lam I, lam = regularisation * trace(J'J)/size."""
+        normal = jacobian.T @ jacobian
+        lam = regularisation * float(np.trace(normal)) / self.size
+        normal[np.diag_indices_from(normal)] += lam
+        try:
+            return linalg.cholesky(normal, lower=False, check_finite=False)
+        except linalg.LinAlgError as exc:  # pragma: no cover - lam > 0 keeps it definite
+            raise PumpConfigError("ilc.regularisation", regularisation, "> 0 (singular matrix)") from exc
+
     def bounded_step(
         self,
         coefficients: np.ndarray,
@@ -181,19 +191,16 @@ class LiftedWiener:
         method: str = "bvls",
         lower: np.ndarray | None = None,
         warm: str | None = None,
+        factor: np.ndarray | None = None,
     ) -> BoundedStep:
         """argmin ||e - J dz||^2 + lam ||dz||^2 with lower <= z + dz <= upper.
+
+        factor: normal_factor(jacobian, regularisation) when the caller has it already.
 
         The regulariser only damps directions the cost barely sees; it vanishes at a fixed
         point (dz = 0), so it does not bias where the learning converges.
         """
-        normal = jacobian.T @ jacobian
-        lam = regularisation * float(np.trace(normal)) / self.size
-        normal[np.diag_indices_from(normal)] += lam
-        try:
-            factor = linalg.cholesky(normal, lower=False, check_finite=False)
-        except linalg.LinAlgError as exc:  # pragma: no cover - lam > 0 keeps it definite
-            raise PumpConfigError("ilc.regularisation", regularisation, "> 0 (singular matrix)") from exc
+        factor = self.normal_factor(jacobian, regularisation) if factor is None else factor
         rhs = linalg.solve_triangular(factor, jacobian.T @ relative_error_rows, trans="T", check_finite=False)
         floor = self.lower if lower is None else np.maximum(lower, self.lower)
         low = np.minimum(floor - coefficients, 0.0)

@@ -1,0 +1,197 @@
+"""The ILC's learning law: a Kalman filter per harmonic of the period, with a change detector.
+
+Statistical model, per harmonic h of the period (rfft bin of one period's relative error):
+
+    theta_h(k+1) = theta_h(k) - g_h s_h(k) + w_h(k),   w ~ CN(0, Q_h)    (what the table still
+                                                                            has to remove)
+    m_h(k)       = theta_h(k) + v_h(k),                v ~ CN(0, R_h)    (this period's
+                                                                            measurement of it)
+
+m is the removable error (what the model's full least-squares step would remove), s the step
+the table takes, g the rig's response over the model's at that harmonic (1 when the model is
+right), v the sensor noise carried into the metric's band (R measured each period in the
+40-400 Hz band, where the pump passes nothing), w a slow random walk (gain drift; Q from
+`mean_drift_per_period` at the mean, `shape_drift_per_period` elsewhere). The Kalman step is
+s = c K m with K = P/(P + R) (P the prior variance of theta) and c = conj(g^)/(|g^|^2 + var g),
+the step that minimises the expected error left over the uncertainty of g. After it, theta's
+variance is (1 - K) P, plus Q for the next period. So the gain is ~1 while the error stands far
+above the noise and falls as 1/k while it does not (the noise is averaged out); in steady
+state K_inf = P/(P + R) with P = (Q + sqrt(Q^2 + 4 Q R))/2, and the noise left in the table is
+K_inf R (`steady_state_gain`).
+
+P starts from the first learned period's moment estimate max(|m|^2 - R, 0) (empirical Bayes:
+nothing is known of the model's error before it is seen). A change of the rig (a load step, a
+clamp, a swapped test section) shows as an innovation the model does not expect: under it
+|m_h|^2/(P_h + R_h) is Exp(1) per harmonic, so the detector tests (a) their sum over the
+harmonics of the band, chi-square with 2H degrees of freedom, and (b) their maximum (Bonferroni
+over H), each at half `false_alarm_per_period`. On detection every harmonic's P is raised to its
+moment estimate again: harmonics the change moved are relearned at a gain near 1, the others
+keep averaging, and nothing of the table from before the change is held.
+
+g per harmonic (the model kept current while running) is estimated from the periods' levels:
+measured_h(k) = g_h predicted_h(k) + b_h + v_h(k), a linear regression (Kalman, two complex
+states per harmonic) with prior g ~ CN(1, `model_uncertainty`^2) and b an offset random walk;
+the prediction is the model's for the table played, made before the period's noise, so no bias.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from ..errors import require_range
+
+
+def steady_state_gain(process_variance: float, noise_variance: float) -> tuple[float, float]:
+    """(K_inf, P_inf): steady Kalman gain of a random walk seen in noise, and the variance left.
+
+    P^- = (Q + sqrt(Q^2 + 4 Q R))/2 solves P^- = (1 - K) P^- + Q with K = P^-/(P^- + R);
+    the posterior variance K R is the share of the noise the table keeps.
+    """
+    q, r = float(process_variance), float(noise_variance)
+    prior = 0.5 * (q + np.sqrt(q * q + 4.0 * q * r))
+    gain = prior / (prior + r) if prior + r > 0.0 else 1.0
+    return gain, gain * r
+
+
+@dataclass(frozen=True)
+class LawSettings:
+    """Tuning of the law (see module doc); every value is a property of the rig or a test level."""
+
+    mean_drift_per_period: float = 2e-5  # rms change of the mean relative error per period
+    shape_drift_per_period: float = 2e-5  # the same for each harmonic's amplitude
+    false_alarm_per_period: float = 1e-3  # detector's chance to fire on pure noise
+    model_uncertainty: float = 0.3  # prior rms error of the model's gain (relative)
+    resonance_uncertainty: float = 0.1  # prior rms error of its resonance frequency (relative)
+    mismatch_tolerance: float = 0.15  # |g - 1| reported as a model that does not match the rig
+
+    def __post_init__(self) -> None:
+        require_range("ilc.mean_drift_per_period", self.mean_drift_per_period, 0.0, 0.1)
+        require_range("ilc.shape_drift_per_period", self.shape_drift_per_period, 0.0, 0.1)
+        require_range("ilc.false_alarm_per_period", self.false_alarm_per_period, 1e-9, 0.5,
+                      low_open=False)
+        require_range("ilc.model_uncertainty", self.model_uncertainty, 0.01, 2.0)
+        require_range("ilc.resonance_uncertainty", self.resonance_uncertainty, 0.0, 1.0)
+        require_range("ilc.mismatch_tolerance", self.mismatch_tolerance, 0.01, 1.0)
+
+
+def ratio_prior_variance(model, frequency_hz: np.ndarray, settings: LawSettings) -> np.ndarray:
+    """Prior variance of g_h = rig/model response per harmonic, from the model's parameter errors.
+
+    g - 1 ~ d log P = dG/G + (d log P / d log wn) d wn/wn: the gain's error (model_uncertainty)
+    and the resonance's (resonance_uncertainty), linearised; near the resonance the second
+    term is about 2Q times the first's size, so the law takes small steps there until the rig's
+    response is measured. The sensitivity is taken numerically (every complex pole pair scaled).
+    """
+    frequency = np.asarray(frequency_hz, dtype=float)
+    base = model.frequency_response(frequency)
+    poles = model.poles
+    pairs = np.abs(poles.imag) > 1e-9
+    sensitivity = np.zeros(frequency.size)
+    if np.any(pairs):
+        step = 1e-3
+        shifted = poles.copy()
+        shifted[pairs] *= 1.0 + step
+        denominator = np.real(np.poly(shifted))
+        # DC gain kept: the resonance's shift alone
+        numerator = np.asarray(model.numerator) * denominator[-1] / np.real(np.poly(poles))[-1]
+        s = 2j * np.pi * frequency
+        moved = np.polyval(numerator, s) / np.polyval(denominator, s)
+        sensitivity = np.abs(np.log(moved / base)) / step
+    return settings.model_uncertainty**2 + (sensitivity * settings.resonance_uncertainty) ** 2
+
+
+class HarmonicLearningLaw:
+    """Per-harmonic Kalman filter on the removable error and on the rig/model ratio, change detector."""
+
+    def __init__(self, bins: int, samples: int, settings: LawSettings | None = None,
+                 ratio_prior_variance: np.ndarray | None = None):
+        self.settings = s = settings or LawSettings()
+        self.bins = int(bins)
+        self.samples = int(samples)
+        self.process = np.full(self.bins, (0.5 * samples * s.shape_drift_per_period) ** 2)
+        self.process[0] = (samples * s.mean_drift_per_period) ** 2
+        self.prior: np.ndarray | None = None  # P^- per harmonic (None: nothing seen yet)
+        self.prior_mean = np.zeros(self.bins, dtype=complex)  # theta^- (what the model expects)
+        alpha = 0.5 * s.false_alarm_per_period
+        self._sum_threshold = float(stats.chi2.isf(alpha, 2 * self.bins))
+        self._max_threshold = float(np.log(self.bins / alpha))  # Exp(1) tail, Bonferroni
+        self.changes_detected = 0
+        self.last_statistic = 0.0
+        self.last_gain = np.ones(self.bins)
+        self.ratio = np.ones(self.bins, dtype=complex)  # g^: the rig's response over the model's
+        if ratio_prior_variance is None:
+            ratio_prior_variance = np.full(self.bins, s.model_uncertainty**2)
+        self.ratio_prior_variance = np.asarray(ratio_prior_variance, dtype=float)
+        self.ratio_variance = self.ratio_prior_variance.copy()
+        self._last_step: np.ndarray | None = None  # u: the step taken, in the model's units
+
+    def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
+        """Chi-square and max test on the normalised innovation; True: the rig changed."""
+        normalised = np.abs(innovation) ** 2 / variance
+        self.last_statistic = float(2.0 * normalised.sum())
+        return bool(self.last_statistic > self._sum_threshold or normalised.max() > self._max_threshold)
+
+    def step(self, measured: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """This period's removable error m and noise R_h (rfft bins) -> the step u_h to take.
+
+        The step is in the model's units (what the model says it removes); the rig removes g u.
+        """
+        m = np.asarray(measured, dtype=complex)
+        noise = np.maximum(np.asarray(noise, dtype=float), 1e-30)
+        if self.prior is None:
+            self.prior = np.maximum(np.abs(m) ** 2 - noise, 0.0)
+        innovation = m - self.prior_mean
+        if self._last_step is not None:
+            self._update_ratio(innovation, noise)
+            innovation = m - self.prior_mean
+        if self.detect_change(innovation, self.prior + noise):
+            self.changes_detected += 1
+            self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
+            self.ratio_variance = np.maximum(self.ratio_variance, self.ratio_prior_variance)
+        gain = self.prior / (self.prior + noise)
+        estimate = self.prior_mean + gain * innovation  # posterior theta^
+        posterior = (1.0 - gain) * self.prior
+        factor = self.step_factor()
+        step = factor * estimate
+        # next period: theta - g u + w; the model expects theta^ - g^ u, with var g |u|^2 more
+        self.prior_mean = estimate - self.ratio * step
+        self.prior = posterior + self.ratio_variance * np.abs(step) ** 2 + self.process
+        self._posterior = posterior
+        self._last_step = step
+        self.last_gain = gain
+        return step
+
+    def step_factor(self) -> np.ndarray:
+        """c_h = conj(g^)/(|g^|^2 + var g): the step per unit of the estimated error (it minimises
+        the expected squared error left over the uncertainty of g)."""
+        return np.conj(self.ratio) / (np.abs(self.ratio) ** 2 + self.ratio_variance)
+
+    def _update_ratio(self, innovation: np.ndarray, noise: np.ndarray) -> None:
+        """Kalman update of g from the innovation: nu = e - (g - g^) u + v.
+
+        e (the last estimate's error, variance its posterior) and v (noise) are independent of
+        u, which was decided before either: an unbiased regression of nu on -u. The prior of
+        theta is then moved by what the new g^ says the last step did.
+        """
+        u = self._last_step
+        old_ratio, old_variance = self.ratio, self.ratio_variance
+        residual = self._posterior + self.process + noise
+        power = np.abs(u) ** 2
+        gain = old_variance * np.conj(-u) / (power * old_variance + residual)
+        self.ratio = old_ratio + gain * innovation
+        self.ratio_variance = old_variance * residual / (power * old_variance + residual)
+        self.prior_mean = self.prior_mean - (self.ratio - old_ratio) * u
+        self.prior = self._posterior + self.process + self.ratio_variance * power
+
+    def mismatch(self, significance: float = 1e-3) -> list[tuple[int, float, float]]:
+        """Harmonics where the rig's response differs from the model's, significantly and by more
+        than mismatch_tolerance: (harmonic, gain ratio |g|, phase deg)."""
+        variance = np.maximum(self.ratio_variance, 1e-30)
+        deviation = np.abs(self.ratio - 1.0)
+        wald = deviation**2 / variance  # ~ Exp(1) under g = 1 (complex Gaussian)
+        off = (wald > np.log(1.0 / significance)) & (deviation > self.settings.mismatch_tolerance)
+        return [(int(h), float(np.abs(self.ratio[h])), float(np.degrees(np.angle(self.ratio[h]))))
+                for h in np.flatnonzero(off)]
