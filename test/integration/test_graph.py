@@ -153,6 +153,7 @@ def core_ilc_results(periods: int, delay_periods: int = 0):
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.core.paths import config_file
     from pulsatile_pump.core.rig import SimulatedRig
+    from pulsatile_pump.core.sensor import SensorDynamics
     from pulsatile_pump.core.waveform import FourierWaveform
 
     modes = pytest.importorskip("pulsatile_pump.core.control.modes")
@@ -165,6 +166,7 @@ def core_ilc_results(periods: int, delay_periods: int = 0):
         PumpModel.load(config_file("model.yaml")),
         FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")),
         ilc=IlcSettings(update_delay_periods=delay_periods),
+        sensor=SensorDynamics(),  # the supervisor's sensor.* defaults (160 Hz, order 2, no delay)
     )
     return closed_loop.run_closed_loop(rig, controller, periods, delay_periods=delay_periods)
 

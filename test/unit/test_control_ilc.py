@@ -122,31 +122,29 @@ def test_unreachable_stretch_does_not_wind_up(model):
     assert mean[-10:].mean() <= mean[6:16].mean() + 0.05
 
 
-@pytest.mark.parametrize("field", ["learning_gain", "initial_learning_gain", "mean_learning_gain"])
-@pytest.mark.parametrize("value", [0.0, 2.0, -0.5, float("nan")])
-def test_learning_gain_outside_its_stable_range_is_refused(field, value):
-    with pytest.raises(PumpConfigError, match=rf"ilc.{field}.*\(0, 2\)"):
+@pytest.mark.parametrize(("field", "value"), [("false_alarm_per_period", 0.0), ("false_alarm_per_period", 0.9),
+                                            ("model_uncertainty", 0.0), ("mean_drift_per_period", -1e-3),
+                                            ("resonance_uncertainty", 2.0)])
+def test_law_settings_outside_what_the_model_allows_are_refused(field, value):
+    with pytest.raises(PumpConfigError, match=rf"ilc.{field}"):
         IlcSettings(**{field: value})
 
 
-def test_learning_gain_is_full_far_above_the_noise_and_small_at_it(model):
+def test_learning_gain_is_full_far_above_the_noise_and_falls_as_the_noise_is_averaged(model):
     def gains(rig):
         controller = IterativeLearningController(model, WAVEFORM)
         seen = []
-        run_closed_loop(rig, controller, 12,
+        run_closed_loop(rig, controller, 16,
                         on_period=lambda _: seen.append(controller.state()["learning_gain"]))
         return np.array(seen)
 
     noisy = gains(default_rig())
     # period 0 (start-up) is not learned; period 1's error (about 0.2 %) is mostly model error
     assert noisy[1] > 0.5
-    assert np.median(noisy[6:]) < 0.5
-    assert np.all(noisy[1:] >= IlcSettings().learning_gain)
+    assert noisy[-1] < 0.5 * noisy[3] and noisy[-1] < 0.2, noisy  # falling as 1/k: averaging
     quiet = gains(default_rig(noise_rms_lpm=0.0))
-    # without the sensor noise only PWM ripple is left in the noise band: larger steps
-    assert np.median(quiet[6:]) > 0.5 and np.median(quiet[6:]) > np.median(noisy[6:]) + 0.2
-    with pytest.raises(PumpConfigError, match="ilc.learning_gain.*<= ilc.initial_learning_gain"):
-        IlcSettings(learning_gain=0.9, initial_learning_gain=0.5)
+    # without the sensor noise only PWM rounding is left: larger steps for longer
+    assert np.median(quiet[6:]) > np.median(noisy[6:]) + 0.1, (quiet, noisy)
 
 
 def test_reference_the_pump_cannot_produce_is_refused(model):
@@ -182,15 +180,14 @@ def test_resonance_5_percent_away_still_converges(model, factor):
 
 @pytest.mark.parametrize("factor", [0.9, 1.1])
 def test_resonance_10_percent_away_does_not_diverge(model, factor):
-    """Where the model's phase near the resonance is wrong enough to make learning diverge,
-    the safeguards keep the error bounded near the best it saw."""
+    """Where the model's phase near the resonance is wrong, the law measures the rig's response
+    there (the ratio per harmonic) and learns with it: the error stays bounded near the best."""
     base = SimulatedRig.load(config_file("sim_rig.yaml"))
     rig = SimulatedRig(resonance_shifted(base.plant, factor), base.config)
     controller = IterativeLearningController(model, WAVEFORM)
-    mean, _ = error_series(run_closed_loop(rig, controller, 80))
+    mean, _ = error_series(run_closed_loop(rig, controller, 60))
     assert mean[-20:].max() < 3.0, mean
     assert mean[-20:].mean() <= 1.5 * mean[10:30].mean() + 0.1, mean
-    assert controller.state()["reverts"] + controller.state()["high_band_backoffs"] > 0
 
 
 @pytest.mark.parametrize("seed", [0, 101, 102])
@@ -226,20 +223,6 @@ def test_a_true_plant_without_offset_has_no_dead_band():
     plant = SimulatedRig.load(config_file("sim_rig.yaml")).plant
     assert plant.zero_flow_duty == 0.0
     np.testing.assert_array_equal(plant.effective_duty([-0.3, 0.0, 0.2]), [-0.3, 0.0, 0.2])
-
-
-def test_harmonics_that_only_hold_noise_are_learned_at_the_floor_gain(model):
-    """Per-harmonic gains: a clear error in one harmonic gets a high gain there, the rest the floor."""
-    controller = IterativeLearningController(model, WAVEFORM)
-    reference = controller.reference_lpm
-    rng = np.random.default_rng(7)
-    measured = reference + 0.01 * rng.standard_normal(reference.size)
-    t = np.arange(reference.size) / 1000.0
-    removable = 0.003 * np.sin(2 * np.pi * 2.0 * t)  # 0.3 % at 2 Hz, far above the noise there
-    gains = controller.harmonic_gains(removable, measured, floor=IlcSettings().learning_gain)
-    assert gains[2] > 0.9
-    others = np.delete(gains[1:20], 1)
-    assert np.median(others) == pytest.approx(IlcSettings().learning_gain)
 
 
 @pytest.mark.parametrize("quadrants", [1, 4])

@@ -57,13 +57,13 @@ def _simulate(waveform: FourierWaveform, model: PumpModel, periods: int) -> list
     from ..core.rig import RigConfig, SimulatedRig
 
     rig = SimulatedRig(model, RigConfig())
-    results = run_closed_loop(
-        rig, IterativeLearningController(model, waveform, rig.config.sample_rate_hz), periods
-    )
+    rate = rig.config.sample_rate_hz
+    controller = IterativeLearningController(model, waveform, rate, sensor=rig.config.sensor)
+    results = run_closed_loop(rig, controller, periods)
     last = results[-1].error
     return [
         f"simulated {periods} periods (ILC, this model as the plant, default sensor and dead band): "
-        f"last period mean error {last.mean_pct:.2f} %, max {last.max_pct:.2f} % at {last.t_max_s:.3f} s"
+        f"last period mean error {last.mean_pct:.2f} %, max {last.max_pct:.2f} % at {last.t_max_s:.3f} s",
     ]
 
 
@@ -118,6 +118,10 @@ def cmd_check(args: argparse.Namespace) -> int:
     args.out = None
     args.force = False
     status = _finish(waveform, args)
+    if status == 0:
+        from ..core.control.optimum import model_optimum
+
+        print("  " + model_optimum(waveform=waveform, model=_model(args.model)).line())
     if args.simulate and status == 0:
         for line in _simulate(waveform, _model(args.model), args.simulate):
             print("  " + line)

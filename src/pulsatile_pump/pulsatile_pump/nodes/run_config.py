@@ -20,6 +20,7 @@ from ..core.control.run_to_run import PAPER_GAMMA_COUNTS_PER_LPM
 from ..core.errors import PumpConfigError
 from ..core.model import PumpModel, paper_model
 from ..core.paths import config_file
+from ..core.sensor import MAX_SENSOR_DELAY_S, SensorDynamics
 from ..core.waveform import FourierWaveform
 from .common import MODEL_RANGES, ParamSpec, specs_from_values
 
@@ -40,8 +41,24 @@ def waveform_specs() -> list[ParamSpec]:
 
 
 def model_specs() -> list[ParamSpec]:
-    """model.* (the identified model; default the paper's)."""
-    return specs_from_values(paper_model().to_parameters("model."), "identified model", MODEL_RANGES)
+    """model.* (the identified model; default the paper's) and sensor.* (the flowmeter's known
+    output filter and delay, which identify writes beside the model)."""
+    model = specs_from_values(paper_model().to_parameters("model."), "identified model", MODEL_RANGES)
+    return [
+        *model,
+        ParamSpec("sensor.cutoff_hz", 160.0,
+                  "flowmeter output filter cutoff, Hz (Transonic: 10, 40, 100, 160)", 0.1, 10000.0),
+        ParamSpec("sensor.order", 2, "flowmeter output filter order (Butterworth; 0 = none)", 0, 8),
+        ParamSpec("sensor.delay_s", 0.0, "delay from the flow in the loop to a sample, s",
+                  0.0, MAX_SENSOR_DELAY_S),
+    ]
+
+
+def sensor_from_values(values: dict[str, Any]) -> SensorDynamics:
+    """The sensor's known dynamics of a configuration (defaults where a value is missing)."""
+    return SensorDynamics.from_parameters(
+        {k: v for k, v in values.items() if k.startswith("sensor.")}, source="parameters"
+    )
 
 
 def control_specs() -> list[ParamSpec]:
@@ -187,6 +204,7 @@ def make_controller(values: dict[str, Any]):
             lowpass=lowpass_from_values(values),
             bandwidth_hz=float(values["inversion.bandwidth_hz"]),
             ilc=ilc,
+            sensor=sensor_from_values(values) if name == "ilc" else None,
         )
     if name == "paper":
         return PaperModeController(model, waveform, rate, gamma, lowpass_from_values(values))

@@ -17,6 +17,7 @@ simulated rig knows when the update it waits for has arrived.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from typing import Any
@@ -54,6 +55,9 @@ SPECS = [
               "identical consecutive samples that mean a stuck sensor, s", 0.001, 10.0),
     ParamSpec("check.spike_threshold_lpm", 0.25, "deviation from the local median that is a spike, l/min",
               0.001, 10.0),
+    ParamSpec("report_optimum", True,
+              "compute the waveform's constrained optimum on the model (1Q and 4Q) for the status, "
+              "in the background after each rebuild"),
     ParamSpec("ilc.update_delay_periods", 0,
               "periods between a period's end and the boundary its update lands at, beyond the next one: "
               "0 when the rig waits for the update (lockstep sim_pump), 1 when it does not "
@@ -140,13 +144,35 @@ class RunToRunSupervisor(Node):
 
     def _build_controller(self) -> None:
         self.controller = make_controller(self.params.values)
+        self.optimum: dict[str, float] = {}
+        if self.params["report_optimum"]:
+            self._start_optimum(self.controller)
         self.reference_lpm = np.asarray(self.controller.reference_lpm, dtype=float)
         self.rate_hz = float(self.controller.rate_hz)
         mode = self.params["update_mode"]
         self.offset_mode = mode == "offset" or (mode == "auto" and self._has_offset(self.controller))
 
+    def _start_optimum(self, controller: Any) -> None:
+        """The least error any input within the limits gives on the model (core.control.optimum),
+        computed off the executor so the first tables are not held up; status reports it."""
+        model, waveform = getattr(controller, "model", None), getattr(controller, "waveform", None)
+        if model is None or waveform is None:
+            return
+
+        def compute() -> None:
+            from ..core.control.optimum import model_optimum
+
+            try:
+                result = model_optimum(model, waveform, self.rate_hz).as_dict()
+            except Exception as exc:  # noqa: BLE001 - a status line, never a reason to stop
+                result = {"optimum_error": str(exc)}
+            if self.controller is controller:
+                self.optimum = result
+
+        threading.Thread(target=compute, name="constrained_optimum", daemon=True).start()
+
     def _reconfigure(self, changed: set[str]) -> None:
-        if changed <= {"max_buffer_s", "follow_model_topic"}:
+        if changed <= {"max_buffer_s", "follow_model_topic", "report_optimum"}:
             return
         self._build_controller()
         self.get_logger().info(f"controller rebuilt after {sorted(changed)}: new table from the next period")
@@ -337,6 +363,14 @@ class RunToRunSupervisor(Node):
         if skip is not None and not self.offset_mode:
             self._publish_table(skip())
 
+    def _controller_status(self) -> dict[str, Any]:
+        """What the controller says of itself (ILC: learning gain, detected changes, whether the
+        model matches the rig) and the constrained optimum on the model."""
+        state = getattr(self.controller, "state", None)
+        keys = ("learning_gain", "changes_detected", "model_gain_ratio", "model_mismatch", "noise_rms_lpm")
+        found = state() if state is not None else {}
+        return {**{k: found[k] for k in keys if k in found}, **self.optimum}
+
     def _publish_status(self) -> None:
         self.status_pub.publish(
             ri.status_message(
@@ -352,6 +386,7 @@ class RunToRunSupervisor(Node):
                 pending_periods=len(self._pending),
                 refusals=self.params.refusals,
                 last_error=self.last_error or self.params.last_refusal,
+                **self._controller_status(),
             )
         )
 

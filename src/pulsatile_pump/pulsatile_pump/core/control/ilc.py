@@ -376,7 +376,7 @@ class IterativeLearningController:
             "periods_learned": self.periods_learned,
             "offset_duty": self.offset_duty,
             "active_bounds": self.last_active_bounds,
-            "learning_gain": float(np.max(gains[1:])) if gains.size > 1 else float(gains[0]),
+            "learning_gain": float(np.median(gains[1:])) if gains.size > 1 else float(gains[0]),
             "mean_learning_gain": float(gains[0]),
             "changes_detected": self.law.changes_detected,
             "innovation_chi2": self.law.last_statistic,

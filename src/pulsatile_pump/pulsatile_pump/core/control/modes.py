@@ -13,6 +13,7 @@ from typing import Any
 
 from ..errors import PumpConfigError
 from ..model import PumpModel
+from ..sensor import SensorDynamics
 from ..waveform import FourierWaveform
 from .feedforward import PaperFilter
 from .ilc import IlcSettings, IterativeLearningController
@@ -42,12 +43,17 @@ def make_controller(
     lowpass: PaperFilter | None = None,
     bandwidth_hz: float = DEFAULT_BANDWIDTH_HZ,
     ilc: IlcSettings | None = None,
+    sensor: SensorDynamics | None = None,
 ) -> Any:
-    """Build the controller `mode` names (the closed-loop runner and the supervisor use this)."""
+    """Build the controller `mode` names (the closed-loop runner and the supervisor use this).
+
+    sensor: the flowmeter's known filter and delay; the ILC then makes the flow before the
+    sensor follow the reference (paper mode and inversion ignore it).
+    """
     if mode == "paper":
         return PaperModeController(model, waveform, rate_hz, gamma_counts_per_lpm, lowpass)
     if mode == "inversion":
         return PeriodicInversionController(model, waveform, rate_hz, bandwidth_hz, gamma_counts_per_lpm)
     if mode == "ilc":
-        return IterativeLearningController(model, waveform, rate_hz, ilc)
+        return IterativeLearningController(model, waveform, rate_hz, ilc, sensor)
     raise PumpConfigError("controller", mode, "one of " + ", ".join(MODES))

@@ -82,3 +82,43 @@ def constrained_optimum(
     return ConstrainedOptimum(
         duty, measured, period_error(measured, reference, rate), plant.actuator.quadrants, gain
     )
+
+
+@dataclass(frozen=True)
+class ModelOptimum:
+    """The least error any input within the limits gives on a model, one and four quadrants (%)."""
+
+    one_quadrant: PeriodError
+    four_quadrant: PeriodError
+
+    def line(self) -> str:
+        """Human-readable summary (the limit told to the user)."""
+        one, four = self.one_quadrant, self.four_quadrant
+        return (f"constrained optimum on the model (least error any input within the limits gives): "
+                f"one quadrant {one.mean_pct:.3f} % mean / {one.max_pct:.3f} % max, "
+                f"four quadrants {four.mean_pct:.3f} % / {four.max_pct:.3f} %")
+
+    def as_dict(self) -> dict[str, float]:
+        one, four = self.one_quadrant, self.four_quadrant
+        return {"optimum_1q_mean_pct": one.mean_pct, "optimum_1q_max_pct": one.max_pct,
+                "optimum_4q_mean_pct": four.mean_pct, "optimum_4q_max_pct": four.max_pct}
+
+
+def model_optimum(model, waveform: FourierWaveform, rate_hz: float = 1000.0, spacing_s: float = 0.01,
+                  iterations: int = 10) -> ModelOptimum:
+    """constrained_optimum with `model` as the plant (no sensor, dead band, noise or drift).
+
+    What `waveform_tool check` and the supervisor's status report beside the ILC's result, so a
+    user knows whether the pump or the controller is short. Coarser than the benchmark's
+    yardstick (10 ms grid, 10 iterations: a second or so) — the 10 Hz metric cannot tell.
+    """
+    from ..rig import RigConfig
+    from .modes import with_quadrants
+
+    config = RigConfig(sample_rate_hz=rate_hz, sensor_filter_order=0, noise_rms_lpm=0.0, dead_band_duty=0.0)
+    errors = []
+    for quadrants in (1, 4):
+        rig = SimulatedRig(with_quadrants(model, quadrants), config)
+        errors.append(constrained_optimum(rig, waveform, spacing_s=spacing_s, row_step=4,
+                                          iterations=iterations).error)
+    return ModelOptimum(*errors)

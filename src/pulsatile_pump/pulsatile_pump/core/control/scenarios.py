@@ -81,3 +81,21 @@ def perturbed_model(model: PumpModel) -> PumpModel:
     numerator = tuple(0.97 * float(v) * denominator[-1] / model.denominator[-1] for v in model.numerator)
     denominator_tuple = tuple(float(v) for v in denominator)
     return replace(model, numerator=numerator, denominator=denominator_tuple, name="perturbed")
+
+
+def changed_rig(rig: SimulatedRig, plant: PumpModel, config: RigConfig | None = None) -> SimulatedRig:
+    """The same rig, running, after a load step: a new plant (same order) from the next sample.
+
+    The plant's filter state, the sensor's line, the clock and the noise stream carry over, so
+    the change happens mid-run as a clamp or a swapped test section would make it (the state
+    is the discrete filter's, reused with the new coefficients: the step's own transient).
+    """
+    changed = SimulatedRig(plant, config or rig.config)
+    if changed._plant_state.shape != rig._plant_state.shape:
+        raise PumpConfigError("plant.denominator", list(plant.denominator),
+                              f"the running plant's order ({rig._plant_state.size})")
+    changed._plant_state = rig._plant_state.copy()
+    changed._sensor = rig._sensor
+    changed._samples = rig._samples
+    changed._rng = rig._rng
+    return changed

@@ -1,0 +1,215 @@
+"""Robustness of the learning on a seeded population of rigs (issue 12).
+
+Each rig is drawn from the issue's ranges (resonance 3-15 Hz, damping 0.02-0.3, slow pole
+1-10 rad/s, DC gain +-30 %, map p1 0.3-0.9 l/min and p2 0.02-0.1 per count, only rigs on which
+the waveform is feasible, dead band 0-5 %, sensor noise 0.002-0.05 l/min, flowmeter filter
+10/40/160 Hz with 0-10 ms delay, slow gain drift), identified with `identify_rig`, then learned
+30 periods with a load step (gain, resonance and map drawn again) at period 15. Per rig: the
+constrained optimum before and after the step, the noise floor (the sensor noise alone in the
+metric), periods to converge, worst period after the first, true and measured error.
+
+    python -P bench/robustness.py [--rigs 50] [--jobs 2] [--periods 30]
+
+Writes bench/results/robustness.json (keys as the issue lists them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
+
+from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
+from pulsatile_pump.core.control.ilc import IterativeLearningController  # noqa: E402
+from pulsatile_pump.core.control.modes import with_quadrants  # noqa: E402
+from pulsatile_pump.core.control.optimum import constrained_optimum  # noqa: E402
+from pulsatile_pump.core.control.scenarios import changed_rig  # noqa: E402
+from pulsatile_pump.core.errors import PumpConfigError  # noqa: E402
+from pulsatile_pump.core.identification import identify_rig  # noqa: E402
+from pulsatile_pump.core.metrics import period_error  # noqa: E402
+from pulsatile_pump.core.model import PumpModel, LogNonlinearity  # noqa: E402
+from pulsatile_pump.core.paths import config_file  # noqa: E402
+from pulsatile_pump.core.rig import RigConfig, SimulatedRig  # noqa: E402
+from pulsatile_pump.core.threads import limit_blas_threads  # noqa: E402
+from pulsatile_pump.core.waveform import FourierWaveform  # noqa: E402
+
+WAVEFORM = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
+STEP_AT = 15
+MARGIN_PP = 0.05
+
+
+def third_order_plant(base: PumpModel, resonance_hz: float, damping: float, slow_pole: float, gain: float,
+                      p1: float, p2: float) -> PumpModel:
+    """(gain * P(0) wn^2 a) / ((s + a)(s^2 + 2 zeta wn s + wn^2)) with the map (p1, p2, 1, 0)."""
+    wn = 2 * np.pi * resonance_hz
+    denominator = np.polymul([1.0, slow_pole], [1.0, 2 * damping * wn, wn * wn])
+    numerator = (gain * base.dc_gain * denominator[-1],)
+    nonlinearity = LogNonlinearity(p1, p2, 1.0, 0.0)
+    return replace(base, numerator=numerator, denominator=tuple(float(v) for v in denominator),
+                   nonlinearity=nonlinearity, name="drawn")
+
+
+def draw_rig(rng: np.random.Generator, base: PumpModel) -> dict:
+    """One rig's draws (plain data), feasible for the waveform (redrawn otherwise)."""
+    while True:
+        draw = {
+            "resonance_hz": float(rng.uniform(3, 15)), "damping": float(rng.uniform(0.02, 0.3)),
+            "slow_pole_rad_s": float(rng.uniform(1, 10)), "gain": float(rng.uniform(0.7, 1.3)),
+            "p1_lpm": float(rng.uniform(0.3, 0.9)), "p2_per_count": float(rng.uniform(0.02, 0.1)),
+            "dead_band_duty": float(rng.uniform(0, 0.05)), "noise_rms_lpm": float(rng.uniform(0.002, 0.05)),
+            "sensor_cutoff_hz": float(rng.choice([10.0, 40.0, 160.0])),
+            "sensor_delay_s": float(rng.integers(0, 11)) / 1000.0,
+            "drift_fraction": float(rng.uniform(-0.05, 0.05)),
+            "step_gain": float(rng.uniform(0.85, 1.15)), "step_resonance": float(rng.uniform(0.9, 1.1)),
+            "step_p1": float(rng.uniform(0.9, 1.1)), "seed": int(rng.integers(0, 2**31)),
+        }
+        plant = plant_of(draw, base, after=False)
+        changed = plant_of(draw, base, after=True)
+        try:
+            for p in (plant, changed):
+                low, high = p.flow_range_lpm()
+                WAVEFORM.check_feasible(high, low)
+        except Exception:  # noqa: BLE001 - infeasible for the waveform: draw again
+            continue
+        return draw
+
+
+def plant_of(draw: dict, base: PumpModel, after: bool) -> PumpModel:
+    g = draw["step_gain"] if after else 1.0
+    r = draw["step_resonance"] if after else 1.0
+    m = draw["step_p1"] if after else 1.0
+    return third_order_plant(base, draw["resonance_hz"] * r, draw["damping"], draw["slow_pole_rad_s"],
+                             draw["gain"] * g, draw["p1_lpm"] * m, draw["p2_per_count"])
+
+
+def config_of(draw: dict) -> RigConfig:
+    return RigConfig(sensor_cutoff_hz=draw["sensor_cutoff_hz"], sensor_delay_s=draw["sensor_delay_s"],
+                     noise_rms_lpm=draw["noise_rms_lpm"], dead_band_duty=draw["dead_band_duty"],
+                     gain_drift_fraction=draw["drift_fraction"], gain_drift_time_constant_s=300.0,
+                     seed=draw["seed"] % 100000)
+
+
+def noise_floor(config: RigConfig, reference: np.ndarray, periods: int = 20) -> float:
+    """Mean % error of the sensor noise alone in the metric (no controller error)."""
+    rng = np.random.default_rng(config.seed + 7)
+    errors = [period_error(reference + config.noise_rms_lpm * rng.standard_normal(reference.size),
+                           reference, config.sample_rate_hz).mean_pct for _ in range(periods)]
+    return float(np.mean(errors))
+
+
+def run_rig(task: tuple[int, dict, int, int]) -> dict:
+    index, draw, quadrants, periods = task
+    limit_blas_threads(1)
+    base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
+    config = config_of(draw)
+    before = with_quadrants(plant_of(draw, base, after=False), quadrants)
+    after = with_quadrants(plant_of(draw, base, after=True), quadrants)
+    row = {"index": index, "draws": draw}
+    identified = identify_rig(SimulatedRig(before, replace(config, gain_drift_fraction=0.0)))
+    model = with_quadrants(identified.model, quadrants)
+    row["identified_order"] = int(len(identified.model.denominator) - 1)
+    quiet = replace(config, noise_rms_lpm=0.0, gain_drift_fraction=0.0)
+    opt_before = constrained_optimum(SimulatedRig(before, quiet), WAVEFORM, spacing_s=0.01, row_step=4,
+                                     iterations=10).error.mean_pct
+    opt_after = constrained_optimum(SimulatedRig(after, quiet), WAVEFORM, spacing_s=0.01, row_step=4,
+                                    iterations=10).error.mean_pct
+    try:
+        controller = IterativeLearningController(model, WAVEFORM, sensor=config.sensor)
+    except PumpConfigError as exc:
+        row.update({"error": str(exc)})
+        return row
+    rig = SimulatedRig(before, config)
+    results = run_closed_loop(rig, controller, STEP_AT)
+    results += run_closed_loop(changed_rig(rig, after), controller, periods - STEP_AT)
+    reference = controller.reference_lpm
+    measured = np.array([r.error.mean_pct for r in results])
+    true = np.array([period_error(r.true_flow_lpm, reference, 1000.0).mean_pct for r in results])
+    true_max = np.array([period_error(r.true_flow_lpm, reference, 1000.0).max_pct for r in results])
+    floor = noise_floor(config, reference)
+    # the yardstick is on the flow in the loop: the optimum, what the learned noise leaves
+    # (a share of the noise floor) and the margin
+    limit_before = opt_before + floor + MARGIN_PP
+    limit_after = opt_after + floor + MARGIN_PP
+    within = true <= np.where(np.arange(periods) < STEP_AT, limit_before, limit_after)
+    converge = next((k for k in range(1, STEP_AT) if np.all(within[k:STEP_AT])), None)
+    reconverge = next((k - STEP_AT for k in range(STEP_AT, periods) if np.all(within[k:])), None)
+    bounded_before = bool(np.all(true[2:STEP_AT] <= 2 * true[1] + 1e-9))
+    bounded_after = bool(np.all(true[STEP_AT + 1:] <= 2 * true[STEP_AT] + 1e-9))
+    row.update({
+        "optimum_before_pct": opt_before, "optimum_after_pct": opt_after, "noise_floor_pct": floor,
+        "periods_to_converge": converge, "periods_to_reconverge_after_step": reconverge,
+        "within_by_period_5": bool(np.all(within[5:STEP_AT])),
+        "within_5_after_step": bool(np.all(within[STEP_AT + 5:])),
+        "bounded": bounded_before and bounded_after,
+        "frozen": bool(true[-1] > max(limit_after, 0.5 * true[STEP_AT])),
+        "worst_after_first_pct": float(true[2:].max()), "period_1_pct": float(true[1]),
+        "true_mean_pct": true.tolist(), "true_max_pct": true_max.tolist(), "measured_mean_pct": measured.tolist(),
+        "changes_detected": controller.state()["changes_detected"],
+        "model_mismatch": controller.state()["model_mismatch"],
+        "update_ms_p99": float(np.percentile([1e3 * r.update_cpu_s for r in results], 99)),
+    })
+    return row
+
+
+def summary(rows: list[dict]) -> dict:
+    ok = [r for r in rows if "error" not in r]
+    share = (lambda key: float(np.mean([bool(r[key]) for r in ok])) if ok else 0.0)
+    return {
+        "rigs": len(rows),
+        "share_within_by_period_5": share("within_by_period_5"),
+        "share_within_5_after_step": share("within_5_after_step"),
+        "share_bounded": share("bounded"),
+        "frozen": int(sum(r["frozen"] for r in ok)),
+        "identification_right_order_share": float(np.mean([r["identified_order"] == 3 for r in rows])),
+        "failed": len(rows) - len(ok),
+        "rows": rows,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rigs", type=int, default=50)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--periods", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=12)
+    parser.add_argument("--out", default=str(ROOT / "bench" / "results" / "robustness.json"))
+    args = parser.parse_args()
+    rng = np.random.default_rng(args.seed)
+    base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
+    draws = [draw_rig(rng, base) for _ in range(args.rigs)]
+    out: dict = {"seed": args.seed, "periods": args.periods, "step_at_period": STEP_AT, "margin_pp": MARGIN_PP}
+    started = time.time()
+    with ProcessPoolExecutor(max_workers=max(1, min(args.jobs, 2))) as pool:
+        for quadrants, key in ((1, "one_quadrant"), (4, "four_quadrant")):
+            rows = []
+            tasks = [(i, d, quadrants, args.periods) for i, d in enumerate(draws)]
+            for row in pool.map(run_rig, tasks):
+                rows.append(row)
+                tag = row.get("error") or (
+                    f"p1 {row['period_1_pct']:.2f} worst {row['worst_after_first_pct']:.2f} "
+                    f"end {row['true_mean_pct'][-1]:.3f} (opt {row['optimum_after_pct']:.3f} floor "
+                    f"{row['noise_floor_pct']:.3f}) within5 {row['within_by_period_5']} "
+                    f"after {row['within_5_after_step']} bounded {row['bounded']}")
+                print(f"[{time.time() - started:6.0f} s] {key} rig {row['index']:2d}: {tag}", flush=True)
+            out[key] = summary(rows)
+            s = out[key]
+            print(f"{key}: within by p5 {s['share_within_by_period_5']:.2f}, within 5 after step "
+                  f"{s['share_within_5_after_step']:.2f}, bounded {s['share_bounded']:.2f}, frozen {s['frozen']}, "
+                  f"right order {s['identification_right_order_share']:.2f}, failed {s['failed']}", flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1, default=float))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

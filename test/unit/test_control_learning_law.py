@@ -1,0 +1,121 @@
+"""The ILC's learning law: its derivation (Kalman gains, detector's false-alarm rate, ratio
+estimate) on synthetic data, and what it does on the simulated rig (load steps, wrong models)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from pulsatile_pump.core.closed_loop import run_closed_loop
+from pulsatile_pump.core.control.ilc import IterativeLearningController
+from pulsatile_pump.core.control.learning_law import HarmonicLearningLaw, LawSettings, steady_state_gain
+from pulsatile_pump.core.control.scenarios import changed_rig, mismatched_plant
+from pulsatile_pump.core.identification import identify_rig
+from pulsatile_pump.core.metrics import period_error
+from pulsatile_pump.core.paths import config_file
+from pulsatile_pump.core.rig import SimulatedRig
+from pulsatile_pump.core.waveform import FourierWaveform
+
+WAVEFORM = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
+
+
+def complex_noise(rng, variance, size):
+    return np.sqrt(variance / 2) * (rng.standard_normal(size) + 1j * rng.standard_normal(size))
+
+
+def test_steady_state_gain_solves_the_riccati_equation_and_keeps_k_r_of_the_noise():
+    q, r = 0.01, 1.0
+    gain, kept = steady_state_gain(q, r)
+    prior = kept + q  # P^- = P + Q in the steady state
+    assert gain == pytest.approx(prior / (prior + r))
+    assert kept == pytest.approx(gain * r)
+    # simulated: a random walk seen in noise, learned with the law's steps, keeps K_inf R
+    rng = np.random.default_rng(3)
+    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=0.1, model_uncertainty=0.01),
+                              ratio_prior_variance=np.zeros(1))
+    law.process[:] = q
+    theta, left = 5.0 + 0j, []
+    for k in range(6000):
+        step = law.step(np.array([theta + complex_noise(rng, r, 1)[0]]), np.array([r]))
+        theta = theta - step[0] + complex_noise(rng, q, 1)[0]
+        if k > 500:
+            left.append(abs(theta) ** 2)
+    assert law.last_gain[0] == pytest.approx(gain, rel=0.1)
+    # what is left before each measurement is P^- = K R + Q in the mean
+    assert np.mean(left) == pytest.approx(kept + q, rel=0.15)
+
+
+def test_gain_falls_as_one_over_k_when_nothing_drifts():
+    """A constant error seen in noise is averaged: K_k = 1/k after a diffuse start (P0 >> R)."""
+    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=0.0, model_uncertainty=0.01),
+                              ratio_prior_variance=np.zeros(1))
+    rng = np.random.default_rng(0)
+    theta, gains = 100.0 + 0j, []
+    for _ in range(12):
+        step = law.step(np.array([theta + complex_noise(rng, 1.0, 1)[0]]), np.array([1.0]))
+        theta -= step[0]
+        gains.append(law.last_gain[0])
+    np.testing.assert_allclose(gains[2:], 1.0 / np.arange(3, 13), rtol=0.05)
+
+
+def test_detector_false_alarm_rate_on_pure_noise_is_what_it_is_set_to():
+    bins, periods, alpha = 21, 4000, 0.01
+    law = HarmonicLearningLaw(bins, 1, LawSettings(false_alarm_per_period=alpha))
+    variance = np.full(bins, 2.0)
+    rng = np.random.default_rng(1)
+    alarms = sum(law.detect_change(complex_noise(rng, 2.0, bins), variance) for _ in range(periods))
+    # two tests at alpha/2 each: at most alpha (Bonferroni), and not far below it
+    assert 0.4 * alpha * periods <= alarms <= 1.3 * alpha * periods, alarms
+
+
+def test_ratio_of_rig_to_model_is_estimated_without_bias_from_the_innovations():
+    """A harmonic whose rig response is 0.6 at -50 deg of the model's: the law measures it from
+    its own steps and converges anyway (the step is c = conj(g)/(|g|^2 + var g) of the estimate)."""
+    true_ratio = 0.6 * np.exp(-1j * np.radians(50))
+    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=1e-3), ratio_prior_variance=np.array([0.5]))
+    rng = np.random.default_rng(2)
+    theta = 50.0 + 0j
+    for _ in range(40):
+        step = law.step(np.array([theta + complex_noise(rng, 1.0, 1)[0]]), np.array([1.0]))
+        theta = theta - true_ratio * step[0]
+    assert abs(law.ratio[0] - true_ratio) < 0.1, law.ratio
+    assert abs(theta) < 3.0
+    assert law.mismatch() and law.mismatch()[0][0] == 0
+
+
+@pytest.fixture(scope="module")
+def model():
+    return identify_rig(SimulatedRig.load(config_file("sim_rig.yaml"))).model
+
+
+@pytest.mark.parametrize("gain", [0.9, 1.1])
+def test_a_load_step_is_relearned_within_5_periods(model, gain):
+    """The rig's gain changes 10 % after 8 periods: the innovation test sees it and the law
+    relearns it (a safeguard that held the old table froze here for good before)."""
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    rig = SimulatedRig(base.plant, base.config)
+    controller = IterativeLearningController(model, WAVEFORM, sensor=base.config.sensor)
+    before = run_closed_loop(rig, controller, 8)
+    after = run_closed_loop(changed_rig(rig, mismatched_plant(base.plant, gain_factor=gain)), controller, 8)
+    reference = controller.reference_lpm
+    true_mean = [period_error(r.true_flow_lpm, reference, 1000.0).mean_pct for r in after]
+    assert controller.state()["changes_detected"] >= 1
+    assert true_mean[0] > 2.0  # the step is seen
+    assert max(true_mean[5:]) < 0.3, true_mean
+    assert before[-1].error.mean_pct < 0.3
+
+
+def test_known_sensor_lag_is_taken_out_of_the_flow_in_the_loop(model):
+    """40 Hz filter and 8 ms delay: the flow before the sensor follows the reference (within
+    0.1 pp of a 160 Hz sensor without delay), while the sensor's picture of it lags."""
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    true_error = {}
+    for name, config in (("fast", base.config), ("slow", replace(base.config, sensor_cutoff_hz=40.0,
+                                                                  sensor_delay_s=0.008))):
+        controller = IterativeLearningController(model, WAVEFORM, sensor=config.sensor)
+        results = run_closed_loop(SimulatedRig(base.plant, config), controller, 12)
+        true_error[name] = np.mean([period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct
+                                    for r in results[4:]])
+        if name == "slow":
+            assert np.mean([r.error.mean_pct for r in results[4:]]) > 1.0  # the sensor's picture lags
+    assert abs(true_error["slow"] - true_error["fast"]) < 0.1, true_error
+    assert true_error["slow"] < 0.15, true_error
