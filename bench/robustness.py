@@ -36,7 +36,7 @@ from pulsatile_pump.core.control.scenarios import changed_rig  # noqa: E402
 from pulsatile_pump.core.errors import PumpConfigError  # noqa: E402
 from pulsatile_pump.core.identification import identify_rig  # noqa: E402
 from pulsatile_pump.core.metrics import period_error  # noqa: E402
-from pulsatile_pump.core.model import PumpModel, LogNonlinearity  # noqa: E402
+from pulsatile_pump.core.model import LogNonlinearity, PumpModel  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
 from pulsatile_pump.core.rig import RigConfig, SimulatedRig  # noqa: E402
 from pulsatile_pump.core.threads import limit_blas_threads  # noqa: E402
@@ -78,7 +78,7 @@ def draw_rig(rng: np.random.Generator, base: PumpModel) -> dict:
             for p in (plant, changed):
                 low, high = p.flow_range_lpm()
                 WAVEFORM.check_feasible(high, low)
-        except Exception:  # noqa: BLE001 - infeasible for the waveform: draw again
+        except Exception:
             continue
         return draw
 
@@ -152,7 +152,8 @@ def run_rig(task: tuple[int, dict, int, int]) -> dict:
         "bounded": bounded_before and bounded_after,
         "frozen": bool(true[-1] > max(limit_after, 0.5 * true[STEP_AT])),
         "worst_after_first_pct": float(true[2:].max()), "period_1_pct": float(true[1]),
-        "true_mean_pct": true.tolist(), "true_max_pct": true_max.tolist(), "measured_mean_pct": measured.tolist(),
+        "true_mean_pct": true.tolist(), "true_max_pct": true_max.tolist(),
+        "measured_mean_pct": measured.tolist(),
         "changes_detected": controller.state()["changes_detected"],
         "model_mismatch": controller.state()["model_mismatch"],
         "update_ms_p99": float(np.percentile([1e3 * r.update_cpu_s for r in results], 99)),
@@ -162,7 +163,10 @@ def run_rig(task: tuple[int, dict, int, int]) -> dict:
 
 def summary(rows: list[dict]) -> dict:
     ok = [r for r in rows if "error" not in r]
-    share = (lambda key: float(np.mean([bool(r[key]) for r in ok])) if ok else 0.0)
+
+    def share(key: str) -> float:
+        return float(np.mean([bool(r[key]) for r in ok])) if ok else 0.0
+
     return {
         "rigs": len(rows),
         "share_within_by_period_5": share("within_by_period_5"),
@@ -186,7 +190,8 @@ def main() -> int:
     rng = np.random.default_rng(args.seed)
     base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
     draws = [draw_rig(rng, base) for _ in range(args.rigs)]
-    out: dict = {"seed": args.seed, "periods": args.periods, "step_at_period": STEP_AT, "margin_pp": MARGIN_PP}
+    out: dict = {"seed": args.seed, "periods": args.periods, "step_at_period": STEP_AT,
+                 "margin_pp": MARGIN_PP}
     started = time.time()
     with ProcessPoolExecutor(max_workers=max(1, min(args.jobs, 2))) as pool:
         for quadrants, key in ((1, "one_quadrant"), (4, "four_quadrant")):
@@ -203,8 +208,9 @@ def main() -> int:
             out[key] = summary(rows)
             s = out[key]
             print(f"{key}: within by p5 {s['share_within_by_period_5']:.2f}, within 5 after step "
-                  f"{s['share_within_5_after_step']:.2f}, bounded {s['share_bounded']:.2f}, frozen {s['frozen']}, "
-                  f"right order {s['identification_right_order_share']:.2f}, failed {s['failed']}", flush=True)
+                  f"{s['share_within_5_after_step']:.2f}, bounded {s['share_bounded']:.2f}, "
+                  f"frozen {s['frozen']}, right order {s['identification_right_order_share']:.2f}, "
+                  f"failed {s['failed']}", flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=float))
     print(f"wrote {args.out}")

@@ -122,9 +122,9 @@ def test_unreachable_stretch_does_not_wind_up(model):
     assert mean[-10:].mean() <= mean[6:16].mean() + 0.05
 
 
-@pytest.mark.parametrize(("field", "value"), [("false_alarm_per_period", 0.0), ("false_alarm_per_period", 0.9),
-                                            ("model_uncertainty", 0.0), ("mean_drift_per_period", -1e-3),
-                                            ("resonance_uncertainty", 2.0)])
+@pytest.mark.parametrize(("field", "value"), [
+    ("false_alarm_per_period", 0.0), ("false_alarm_per_period", 0.9), ("model_uncertainty", 0.0),
+    ("mean_drift_per_period", -1e-3), ("resonance_uncertainty", 2.0)])
 def test_law_settings_outside_what_the_model_allows_are_refused(field, value):
     with pytest.raises(PumpConfigError, match=rf"ilc.{field}"):
         IlcSettings(**{field: value})

@@ -71,7 +71,8 @@ def test_ratio_of_rig_to_model_is_estimated_without_bias_from_the_innovations():
     """A harmonic whose rig response is 0.6 at -50 deg of the model's: the law measures it from
     its own steps and converges anyway (the step is c = conj(g)/(|g|^2 + var g) of the estimate)."""
     true_ratio = 0.6 * np.exp(-1j * np.radians(50))
-    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=1e-3), ratio_prior_variance=np.array([0.5]))
+    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=1e-3),
+                              ratio_prior_variance=np.array([0.5]))
     rng = np.random.default_rng(2)
     theta = 50.0 + 0j
     for _ in range(40):

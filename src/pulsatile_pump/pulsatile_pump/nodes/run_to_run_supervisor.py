@@ -164,7 +164,7 @@ class RunToRunSupervisor(Node):
 
             try:
                 result = model_optimum(model, waveform, self.rate_hz).as_dict()
-            except Exception as exc:  # noqa: BLE001 - a status line, never a reason to stop
+            except Exception as exc:
                 result = {"optimum_error": str(exc)}
             if self.controller is controller:
                 self.optimum = result
