@@ -69,6 +69,7 @@ class IlcSettings:
     false_alarm_per_period: float = LawSettings.false_alarm_per_period
     model_uncertainty: float = LawSettings.model_uncertainty
     resonance_uncertainty: float = LawSettings.resonance_uncertainty
+    damping_uncertainty: float = LawSettings.damping_uncertainty
     mismatch_tolerance: float = LawSettings.mismatch_tolerance
     knot_spacing_s: float = 0.02
     regularisation: float = 1e-4
@@ -318,6 +319,7 @@ class IterativeLearningController:
                 self.coefficients, np.fft.irfft(goal, n=self._rows), jacobian, self.settings.regularisation,
                 warm="law", factor=factor,
             ).coefficients
+            self.law.taken(np.fft.rfft(jacobian @ step)[: self._row_band])
             self.coefficients = np.clip(self.coefficients + step, lifted.lower, lifted.upper)
             self.periods_learned += 1
             # limits the period's optimum presses against (where the reference is out of reach)

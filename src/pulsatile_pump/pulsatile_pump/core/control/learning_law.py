@@ -64,7 +64,8 @@ class LawSettings:
     shape_drift_per_period: float = 2e-5  # the same for each harmonic's amplitude
     false_alarm_per_period: float = 1e-3  # detector's chance to fire on pure noise
     model_uncertainty: float = 0.3  # prior rms error of the model's gain (relative)
-    resonance_uncertainty: float = 0.1  # prior rms error of its resonance frequency (relative)
+    resonance_uncertainty: float = 0.3  # prior error of its resonance frequency (relative)
+    damping_uncertainty: float = 3.0  # prior error of its damping (factor)
     mismatch_tolerance: float = 0.15  # |g - 1| reported as a model that does not match the rig
 
     def __post_init__(self) -> None:
@@ -73,46 +74,56 @@ class LawSettings:
         require_range("ilc.false_alarm_per_period", self.false_alarm_per_period, 1e-9, 0.5,
                       low_open=False)
         require_range("ilc.model_uncertainty", self.model_uncertainty, 0.01, 2.0)
-        require_range("ilc.resonance_uncertainty", self.resonance_uncertainty, 0.0, 1.0)
+        require_range("ilc.resonance_uncertainty", self.resonance_uncertainty, 0.0, 0.9)
+        require_range("ilc.damping_uncertainty", self.damping_uncertainty, 1.0, 10.0)
         require_range("ilc.mismatch_tolerance", self.mismatch_tolerance, 0.01, 1.0)
 
 
 def ratio_prior_variance(model, frequency_hz: np.ndarray, settings: LawSettings) -> np.ndarray:
     """Prior variance of g_h = rig/model response per harmonic, from the model's parameter errors.
 
-    g - 1 ~ d log P = dG/G + (d log P / d log wn) d wn/wn: the gain's error (model_uncertainty)
-    and the resonance's (resonance_uncertainty), linearised; near the resonance the second
-    term is about 2Q times the first's size, so the law takes small steps there until the rig's
-    response is measured. The sensitivity is taken numerically (every complex pole pair scaled).
+    The largest |g - 1|^2 over the rigs the model may stand for: the gain off by
+    +-model_uncertainty, the resonance frequency by +-resonance_uncertainty and its damping by a
+    factor up to damping_uncertainty (a grid over the three, each pole pair moved, the DC gain
+    kept by the resonance's moves). The largest, not the mean: the step c = conj(g^)/(|g^|^2 +
+    var g) contracts for every rig within about one prior deviation, so the prior must reach
+    the farthest rig the ranges allow. Near the resonance it is large (a 30 % shift turns the
+    phase there), so the law takes small steps there until it has measured the rig's response.
     """
     frequency = np.asarray(frequency_hz, dtype=float)
-    base = model.frequency_response(frequency)
+    s = 2j * np.pi * frequency
+    base = np.polyval(model.numerator, s) / np.polyval(model.denominator, s)
     poles = model.poles
     pairs = np.abs(poles.imag) > 1e-9
-    sensitivity = np.zeros(frequency.size)
-    if np.any(pairs):
-        step = 1e-3
-        shifted = poles.copy()
-        shifted[pairs] *= 1.0 + step
-        denominator = np.real(np.poly(shifted))
-        # DC gain kept: the resonance's shift alone
-        numerator = np.asarray(model.numerator) * denominator[-1] / np.real(np.poly(poles))[-1]
-        s = 2j * np.pi * frequency
-        moved = np.polyval(numerator, s) / np.polyval(denominator, s)
-        sensitivity = np.abs(np.log(moved / base)) / step
-    return settings.model_uncertainty**2 + (sensitivity * settings.resonance_uncertainty) ** 2
+    dc = np.real(np.poly(poles))[-1]
+    deviations = []
+    r, d = settings.resonance_uncertainty, settings.damping_uncertainty
+    for gain in (1.0 - settings.model_uncertainty, 1.0 + settings.model_uncertainty):
+        for shift in (1.0 - r, 1.0, 1.0 + r):
+            for damping in (1.0 / d, 1.0, d):
+                moved = poles.copy()
+                wn = np.abs(moved[pairs])
+                zeta = np.clip(-moved[pairs].real / wn * damping, 1e-4, 0.999)
+                wn = wn * shift
+                moved[pairs] = -zeta * wn + 1j * np.sign(moved[pairs].imag) * wn * np.sqrt(1 - zeta**2)
+                denominator = np.real(np.poly(moved))
+                numerator = gain * np.asarray(model.numerator) * denominator[-1] / dc
+                response = np.polyval(numerator, s) / np.polyval(denominator, s)
+                deviations.append(np.abs(response / base - 1.0) ** 2)
+    return np.max(deviations, axis=0)
 
 
 class HarmonicLearningLaw:
     """Per-harmonic Kalman filter on the removable error and on the rig/model ratio, change detector."""
 
     def __init__(self, bins: int, samples: int, settings: LawSettings | None = None,
-                 ratio_prior_variance: np.ndarray | None = None):
+                 ratio_prior_variance: np.ndarray | None = None, counts_per_relative: float = 1.0):
         self.settings = s = settings or LawSettings()
         self.bins = int(bins)
         self.samples = int(samples)
         self.process = np.full(self.bins, (0.5 * samples * s.shape_drift_per_period) ** 2)
         self.process[0] = (samples * s.mean_drift_per_period) ** 2
+        self.process *= counts_per_relative**2  # drift given as relative error, the state in counts
         self.prior: np.ndarray | None = None  # P^- per harmonic (None: nothing seen yet)
         self.prior_mean = np.zeros(self.bins, dtype=complex)  # theta^- (what the model expects)
         alpha = 0.5 * s.false_alarm_per_period
@@ -154,15 +165,25 @@ class HarmonicLearningLaw:
         gain = self.prior / (self.prior + noise)
         estimate = self.prior_mean + gain * innovation  # posterior theta^
         posterior = (1.0 - gain) * self.prior
-        factor = self.step_factor()
-        step = factor * estimate
-        # next period: theta - g u + w; the model expects theta^ - g^ u, with var g |u|^2 more
-        self.prior_mean = estimate - self.ratio * step
-        self.prior = posterior + self.ratio_variance * np.abs(step) ** 2 + self.process
-        self._posterior = posterior
-        self._last_step = step
+        self._estimate, self._posterior = estimate, posterior
         self.last_gain = gain
+        step = self.step_factor() * estimate
+        self.taken(step)
         return step
+
+    def taken(self, step: np.ndarray) -> None:
+        """The step as the table took it (the model's prediction of what it removes, per bin).
+
+        The bounded least-squares step the table takes removes a little more or less than
+        asked, and a step in one harmonic moves others through the map's curvature and the
+        relative weighting; the caller passes what the model predicts the step it took
+        removes, so the next innovation measures only what the model does not know.
+        Next period: theta - g u + w; the model expects theta^ - g^ u, with var g |u|^2 more.
+        """
+        step = np.asarray(step, dtype=complex)
+        self.prior_mean = self._estimate - self.ratio * step
+        self.prior = self._posterior + self.ratio_variance * np.abs(step) ** 2 + self.process
+        self._last_step = step
 
     def step_factor(self) -> np.ndarray:
         """c_h = conj(g^)/(|g^|^2 + var g): the step per unit of the estimated error (it minimises
