@@ -174,7 +174,8 @@ def main() -> None:
             key = f"{scenario.name}/q{quadrants}"
             report["optimum"][key] = {"mean_pct": optimum.error.mean_pct, "max_pct": optimum.error.max_pct}
             for mode in MODES:
-                controller = make_controller(mode, with_quadrants(model, quadrants), waveform, rate)
+                controller = make_controller(mode, with_quadrants(model, quadrants), waveform, rate,
+                                             sensor=scenario.config.sensor)
                 results = run_closed_loop(scenario.rig(quadrants), controller, periods)
                 summary = summarise(results, reference, rate)
                 mean, peak = np.array(summary["mean_pct"]), np.array(summary["max_pct"])
@@ -215,7 +216,8 @@ def main() -> None:
         for planned in (True, False):
             settings = IlcSettings(update_delay_periods=1 if planned else 0)
             quad_model = with_quadrants(model, quadrants)
-            controller = make_controller("ilc", quad_model, waveform, rate, ilc=settings)
+            controller = make_controller("ilc", quad_model, waveform, rate, ilc=settings,
+                                         sensor=scenarios[0].config.sensor)
             results = run_closed_loop(scenarios[0].rig(quadrants), controller, periods, delay_periods=1)
             mean, peak = error_series(results)
             label = f"q{quadrants}/{'planned' if planned else 'not planned'}"
@@ -232,7 +234,8 @@ def main() -> None:
         rig = scenario.rig(quadrants, noise_rms_lpm=0.0)
         optimum = constrained_optimum(rig, waveform, spacing_s=spacing)
         played = optimum.played_error(scenario.rig(quadrants, noise_rms_lpm=0.0), reference)
-        controller = make_controller("ilc", with_quadrants(model, quadrants), waveform, rate)
+        controller = make_controller("ilc", with_quadrants(model, quadrants), waveform, rate,
+                                     sensor=scenario.config.sensor)
         results = run_closed_loop(rig, controller, 12)
         mean, peak = error_series(results)
         allowed = (max(1.1 * optimum.error.mean_pct, optimum.error.mean_pct + 0.05),

@@ -12,7 +12,7 @@ own error (the same duty played through a copy of the rig without sensor noise: 
 measurement shows minus its noise), the flow before the sensor, and the update time.
 Writes bench/results/ilc_seeds.json.
 
-    python -P bench/ilc_seeds.py [--seeds 20] [--periods 20] [--set learning_gain=0.1 ...]
+    python -P bench/ilc_seeds.py [--seeds 20] [--periods 20] [--set false_alarm_per_period=1e-4 ...]
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def main() -> None:
             plant = with_quadrants(base_rig.plant, quadrants)
             rig = SimulatedRig(plant, replace(base_rig.config, seed=seed))
             controller = IterativeLearningController(
-                with_quadrants(model, quadrants), waveform, rate, settings
+                with_quadrants(model, quadrants), waveform, rate, settings, sensor=base_rig.config.sensor
             )
             results = run_closed_loop(rig, controller, args.periods)
             mean, peak = error_series(results)

@@ -25,6 +25,7 @@ from pulsatile_pump.core.control.modes import with_quadrants
 from pulsatile_pump.core.control.optimum import constrained_optimum
 from pulsatile_pump.core.control.scenarios import mismatched_plant
 from pulsatile_pump.core.identification import identify_rig
+from pulsatile_pump.core.metrics import period_error
 from pulsatile_pump.core.paths import config_file
 from pulsatile_pump.core.rig import SimulatedRig
 from pulsatile_pump.core.threads import limit_blas_threads
@@ -71,19 +72,24 @@ def main() -> None:
         for name, (plant, config) in unseen_rigs(base).items():
             rig_plant = with_quadrants(plant, quadrants)
             optimum = constrained_optimum(SimulatedRig(rig_plant, config), waveform, spacing_s=0.01)
-            controller = IterativeLearningController(with_quadrants(model, quadrants), waveform)
+            controller = IterativeLearningController(with_quadrants(model, quadrants), waveform,
+                                                     sensor=config.sensor)
             results = run_closed_loop(SimulatedRig(rig_plant, config), controller, args.periods)
             mean, peak = error_series(results)
+            true_mean = np.array([period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct
+                                  for r in results])
             tail = slice(-20, None)
             duty = np.concatenate([r.commanded_duty for r in results])
             report["runs"][f"{name}/q{quadrants}"] = {
                 "mean_pct": mean.round(4).tolist(), "max_pct": peak.round(4).tolist(),
                 "optimum": (optimum.error.mean_pct, optimum.error.max_pct),
                 "duty_range": (float(duty.min()), float(duty.max())),
-                "reverts": controller.state()["reverts"],
+                "changes_detected": controller.state()["changes_detected"],
+                "model_mismatch": controller.state()["model_mismatch"],
+                "true_flow_mean_pct": true_mean.round(4).tolist(),
             }
             print(f"{name:<18} {quadrants:>1} {mean[3]:5.2f}/{peak[3]:<5.2f} {mean[6]:5.2f}/{peak[6]:<5.2f} "
-                  f"{mean[tail].mean():13.3f} {peak[tail].max():9.2f} "
+                  f"{mean[tail].mean():13.3f} (true {true_mean[tail].mean():.3f}) {peak[tail].max():9.2f} "
                   f"{optimum.error.mean_pct:5.2f}/{optimum.error.max_pct:<5.2f}")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "unseen_rigs.json").write_text(json.dumps(report, indent=1))
