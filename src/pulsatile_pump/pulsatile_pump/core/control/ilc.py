@@ -362,7 +362,9 @@ class IterativeLearningController:
 
     def model_mismatch(self) -> str:
         """What the running estimate of the rig's response says of the model ('' if it matches)."""
-        off = self.law.mismatch()
+        # the harmonics the metric sees (above its cutoff a ratio says nothing a user can act on)
+        off = [item for item in self.law.mismatch()
+               if self.harmonic_hz[item[0]] <= self.settings.metric_cutoff_hz]
         if not off:
             return ""
         harmonic, ratio, phase = max(off, key=lambda item: abs(self.law.ratio[item[0]] - 1.0))
