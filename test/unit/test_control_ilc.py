@@ -67,7 +67,7 @@ def test_four_quadrants_brakes_and_reaches_the_targets(model):
 
 
 def test_noise_off_it_gets_to_the_constrained_optimum(model):
-    """Mean within 0.05 pp of the optimum after 3 periods; the max down to the 8-bit PWM floor.
+    """Mean within 0.05 pp of the optimum after 4 periods; the max down to the 8-bit PWM floor.
 
     The optimum leaves the firmware's 8-bit quantisation out; played through the rig it gives
     about 0.01 % mean / 0.04 % max, and the learned table's max error settles at 0.04-0.12 %.
@@ -79,7 +79,9 @@ def test_noise_off_it_gets_to_the_constrained_optimum(model):
     results = run_closed_loop(default_rig(noise_rms_lpm=0.0), controller, 10)
     mean, peak = error_series(results)
     allowed_mean = max(1.1 * optimum.error.mean_pct, optimum.error.mean_pct + 0.05)
-    assert np.all(mean[3:] <= allowed_mean), (mean, optimum.error)
+    # the law takes the table's 8-bit rounding for noise and averages it: a period later than
+    # full steps every period, and settled below it
+    assert np.all(mean[4:] <= allowed_mean), (mean, optimum.error)
     assert played.max_pct < 0.1
     assert np.all(peak[4:] <= played.max_pct + 0.15), (peak, played)
     assert np.median(peak[4:]) <= optimum.error.max_pct + 0.1, peak

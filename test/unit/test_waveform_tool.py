@@ -136,3 +136,19 @@ def test_library_waveform_plays_on_the_default_simulated_pump(name):
     last = results[-1].error
     assert last.mean_pct < 2.5, f"{name}: mean error {last.mean_pct:.2f} % after 6 periods"
     assert last.max_pct < 10.0, f"{name}: max error {last.max_pct:.2f} % after 6 periods"
+
+
+def test_check_tells_the_constrained_optimum_beside_the_simulated_ilc(capsys):
+    """The limit told to the user: the least error any input within the limits gives on the
+    model, one and four quadrants, printed by `check`; the simulated ILC cannot beat it."""
+    from pulsatile_pump.core.control.optimum import model_optimum
+
+    path = config_file("waveforms", "carotid_scaled.yaml")
+    assert waveform_tool.main(["check", str(path), "--simulate", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "constrained optimum on the model" in out and "four quadrants" in out
+    model = PumpModel.load(config_file("model.yaml"))
+    optimum = model_optimum(model, FourierWaveform.from_yaml(path))
+    assert optimum.four_quadrant.mean_pct <= optimum.one_quadrant.mean_pct + 1e-6
+    simulated = float(out.split("last period mean error ")[1].split(" %")[0])
+    assert simulated >= optimum.one_quadrant.mean_pct - 0.01

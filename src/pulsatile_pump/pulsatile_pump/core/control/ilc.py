@@ -171,6 +171,7 @@ class IterativeLearningController:
         opening = self.coefficients + (start_up if delay == 0 else 0.0)
         self._committed: deque[np.ndarray] = deque([opening] * (1 + delay))
         self.removable_noise_gain = self._removable_noise_gain()
+        self._virtual_spectrum = np.fft.rfft(self.lifted.filtered_virtual_rows, axis=0)[: self._row_band]
         self._quantisation_floor = self._quantisation_noise()
         self.initial_mean_duty = float(self.lifted.duty(self.coefficients).mean())
         self.periods_learned = 0
@@ -307,28 +308,65 @@ class IterativeLearningController:
             # (relative error rows) per harmonic; the law's gains (and the rig's response over
             # the model's) scale that, and the step taken is the one that removes that share:
             # gains act on the error, so harmonics do not leak into each other
-            jacobian = lifted.jacobian(expected, self.reference_lpm)
-            factor = lifted.normal_factor(jacobian, self.settings.regularisation)
-            full = lifted.bounded_step(self.coefficients, error, jacobian, self.settings.regularisation,
-                                       warm="learning", factor=factor).coefficients
-            target = self.coefficients + full
-            removable = np.fft.rfft(jacobian @ full)[: self._row_band]
-            goal = np.zeros(self._rows // 2 + 1, dtype=complex)
-            goal[: self._row_band] = self.law.step(removable, self.noise_bins(noise, relative=True))
-            step = lifted.bounded_step(
-                self.coefficients, np.fft.irfft(goal, n=self._rows), jacobian, self.settings.regularisation,
-                warm="law", factor=factor,
-            ).coefficients
-            self.law.taken(np.fft.rfft(jacobian @ step)[: self._row_band])
+            step = self._learning_step(expected, error, noise)
             self.coefficients = np.clip(self.coefficients + step, lifted.lower, lifted.upper)
             self.periods_learned += 1
-            # limits the period's optimum presses against (where the reference is out of reach)
-            pressed = (target <= lifted.lower + 1e-6) | (target >= lifted.upper - 1e-6)
-            self.last_active_bounds = int(np.sum(pressed))
         self._played(played_coefficients)
         self.last_update_s = time.perf_counter() - started
         self.last_update_cpu_s = time.thread_time() - started_cpu
         return self.table()
+
+    def _learning_step(self, expected: np.ndarray, error: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """The law's step on the model corrected by the rig's measured response (see module doc).
+
+        The plant acts harmonic by harmonic on the virtual flow x (before the map), so the
+        rig's response over the model's, g, is one number per harmonic of x: the corrected
+        lifted model is F_c = F + irfft((g^ - 1) rfft(F)), J_c = diag(slope/ref) F_c. The full
+        step on it gives the removable error m (relative error rows, per harmonic); the law
+        says how much of it to remove (theta^); the step taken is the bounded least-squares
+        one that removes theta^ with the expected error from the uncertainty of g added to the
+        cost, E|(g - g^) x_h|^2 = var g_h |x_h|^2 (weighted by the map's slope over the
+        reference): where the rig's response is uncertain (near a resonance the model may
+        misplace) the step is small until the response has been measured.
+        """
+        lifted, law, band, rows = self.lifted, self.law, self._row_band, self._rows
+        virtual = lifted.filtered_virtual_rows
+        spectrum = self._virtual_spectrum  # rfft over the cost rows, band bins (bins, size)
+        scale = lifted.slope_at_flow(expected[lifted.rows]) / self.reference_lpm[lifted.rows]
+
+        def rows_of(bins: np.ndarray) -> np.ndarray:
+            padded = np.zeros((rows // 2 + 1, *bins.shape[1:]), dtype=complex)
+            padded[:band] = bins
+            return np.fft.irfft(padded, n=rows, axis=0)
+
+        corrected = virtual + rows_of((law.ratio - 1.0)[:, None] * spectrum)
+        jacobian = scale[:, None] * corrected
+        reg = self.settings.regularisation
+        # the full step without the limits: what the model could remove is linear in the error,
+        # so the law's prediction (m - what the step took) holds where the limits bind too;
+        # the limits act on the step the table takes
+        full = linalg.cho_solve((lifted.normal_factor(jacobian, reg), False), jacobian.T @ error)
+        target = self.coefficients + full
+        pressed = (target <= lifted.lower + 1e-6) | (target >= lifted.upper - 1e-6)
+        self.last_active_bounds = int(np.sum(pressed))  # where the reference is out of reach
+        removable = np.fft.rfft(jacobian @ full)[:band]
+        virtual_scale = float(np.sqrt(np.mean(scale**2)))
+        theta = law.step(
+            removable, self.noise_bins(noise, relative=True),
+            to_virtual=lambda bins: np.fft.rfft(rows_of(bins) / scale)[:band],
+            to_flow=lambda bins: np.fft.rfft(rows_of(bins) * scale)[:band],
+            virtual_scale=virtual_scale,
+        )
+        weight = np.full(band, 2.0)
+        weight[0] = 1.0  # Parseval over the rows' rfft
+        uncertainty = (virtual_scale**2 / rows) * np.real(
+            spectrum.conj().T @ ((weight * law.ratio_variance)[:, None] * spectrum))
+        step = lifted.bounded_step(
+            self.coefficients, rows_of(theta), jacobian, reg, warm="law",
+            factor=lifted.normal_factor(jacobian, reg, extra=uncertainty),
+        ).coefficients
+        law.taken(np.fft.rfft(jacobian @ step)[:band], np.fft.rfft(virtual @ step)[:band])
+        return step
 
     def _commit_next(self) -> None:
         """The next table: z plus the transient correction from the state it will start in."""
@@ -360,6 +398,13 @@ class IterativeLearningController:
         self.periods_seen += 1
         self._commit_next()
 
+    def _weighted_gain(self) -> float:
+        """The share of this period's removable error the law learned: its gains weighted by
+        the error's power per harmonic (near 1 far above the noise, falling as it averages)."""
+        gains, power = self.law.last_gain, np.abs(self.law.last_measured) ** 2
+        total = float(power.sum())
+        return float(gains @ power / total) if total > 0.0 else float(np.mean(gains))
+
     def model_mismatch(self) -> str:
         """What the running estimate of the rig's response says of the model ('' if it matches)."""
         # the harmonics the metric sees (above its cutoff a ratio says nothing a user can act on)
@@ -380,7 +425,7 @@ class IterativeLearningController:
             "periods_learned": self.periods_learned,
             "offset_duty": self.offset_duty,
             "active_bounds": self.last_active_bounds,
-            "learning_gain": float(np.median(gains[1:])) if gains.size > 1 else float(gains[0]),
+            "learning_gain": self._weighted_gain(),
             "mean_learning_gain": float(gains[0]),
             "changes_detected": self.law.changes_detected,
             "innovation_chi2": self.law.last_statistic,

@@ -36,6 +36,7 @@ the prediction is the model's for the table played, made before the period's noi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,6 +133,7 @@ class HarmonicLearningLaw:
         self.changes_detected = 0
         self.last_statistic = 0.0
         self.last_gain = np.ones(self.bins)
+        self.last_measured = np.zeros(self.bins, dtype=complex)
         self.ratio = np.ones(self.bins, dtype=complex)  # g^: the rig's response over the model's
         if ratio_prior_variance is None:
             ratio_prior_variance = np.full(self.bins, s.model_uncertainty**2)
@@ -145,18 +147,35 @@ class HarmonicLearningLaw:
         self.last_statistic = float(2.0 * normalised.sum())
         return bool(self.last_statistic > self._sum_threshold or normalised.max() > self._max_threshold)
 
-    def step(self, measured: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """This period's removable error m and noise R_h (rfft bins) -> the step u_h to take.
+    def step(
+        self,
+        measured: np.ndarray,
+        noise: np.ndarray,
+        to_virtual: Callable[[np.ndarray], np.ndarray] | None = None,
+        to_flow: Callable[[np.ndarray], np.ndarray] | None = None,
+        virtual_scale: float = 1.0,
+    ) -> np.ndarray:
+        """This period's removable error m and noise R_h (rfft bins) -> theta^, the error to remove.
 
-        The step is in the model's units (what the model says it removes); the rig removes g u.
+        theta lives where the cost does (the relative flow error), g where the plant acts
+        harmonic by harmonic (the virtual flow x, before the map): to_virtual / to_flow map
+        band bins between the two (identity by default), virtual_scale^2 is the mean square of
+        the map's slope over the reference (relative error per count). The caller takes the
+        step that removes theta^ on the corrected model under the uncertainty of g
+        (`ratio`, `ratio_variance`) and reports it with `taken`.
         """
+        to_virtual = to_virtual or (lambda bins: bins)
+        to_flow = to_flow or (lambda bins: bins)
         m = np.asarray(measured, dtype=complex)
         noise = np.maximum(np.asarray(noise, dtype=float), 1e-30)
         if self.prior is None:
             self.prior = np.maximum(np.abs(m) ** 2 - noise, 0.0)
         innovation = m - self.prior_mean
         if self._last_step is not None:
-            self._update_ratio(innovation, noise)
+            change = self._update_ratio(to_virtual(innovation), noise / virtual_scale**2)
+            self.prior_mean = self.prior_mean - to_flow(change)
+            self.prior = (self._posterior + self.process
+                          + virtual_scale**2 * self.ratio_variance * np.abs(self._last_step) ** 2)
             innovation = m - self.prior_mean
         if self.detect_change(innovation, self.prior + noise):
             self.changes_detected += 1
@@ -164,48 +183,50 @@ class HarmonicLearningLaw:
             self.ratio_variance = np.maximum(self.ratio_variance, self.ratio_prior_variance)
         gain = self.prior / (self.prior + noise)
         estimate = self.prior_mean + gain * innovation  # posterior theta^
-        posterior = (1.0 - gain) * self.prior
-        self._estimate, self._posterior = estimate, posterior
+        self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
+        self._virtual_scale = virtual_scale
         self.last_gain = gain
-        step = self.step_factor() * estimate
-        self.taken(step)
-        return step
+        self.last_measured = m
+        return estimate
 
-    def taken(self, step: np.ndarray) -> None:
-        """The step as the table took it (the model's prediction of what it removes, per bin).
+    def taken(self, removed: np.ndarray, virtual_step: np.ndarray) -> None:
+        """The step the table took: what the corrected model says it removes (flow bins) and
+        its change of the virtual flow (x bins, the part g multiplies).
 
-        The bounded least-squares step the table takes removes a little more or less than
-        asked, and a step in one harmonic moves others through the map's curvature and the
-        relative weighting; the caller passes what the model predicts the step it took
-        removes, so the next innovation measures only what the model does not know.
-        Next period: theta - g u + w; the model expects theta^ - g^ u, with var g |u|^2 more.
+        Next period: theta - (what the rig removes) + w; the model expects theta^ - removed,
+        with var g |x step|^2 more (in flow units); the innovation then measures only what the
+        model does not know.
         """
-        step = np.asarray(step, dtype=complex)
-        self.prior_mean = self._estimate - self.ratio * step
-        self.prior = self._posterior + self.ratio_variance * np.abs(step) ** 2 + self.process
-        self._last_step = step
+        self.prior_mean = self._estimate - np.asarray(removed, dtype=complex)
+        self._last_step = np.asarray(virtual_step, dtype=complex)
+        self.prior = (self._posterior + self.process
+                      + self._virtual_scale**2 * self.ratio_variance * np.abs(self._last_step) ** 2)
 
     def step_factor(self) -> np.ndarray:
-        """c_h = conj(g^)/(|g^|^2 + var g): the step per unit of the estimated error (it minimises
-        the expected squared error left over the uncertainty of g)."""
+        """c_h = conj(g^)/(|g^|^2 + var g): per harmonic, the step that minimises the expected
+        squared error left over the uncertainty of g (what the penalised step does jointly)."""
         return np.conj(self.ratio) / (np.abs(self.ratio) ** 2 + self.ratio_variance)
 
-    def _update_ratio(self, innovation: np.ndarray, noise: np.ndarray) -> None:
-        """Kalman update of g from the innovation: nu = e - (g - g^) u + v.
+    def _update_ratio(self, innovation: np.ndarray, noise: np.ndarray) -> np.ndarray:
+        """Kalman update of g from the innovation (in x): nu = e - (g - g^) u + v.
 
         e (the last estimate's error, variance its posterior) and v (noise) are independent of
-        u, which was decided before either: an unbiased regression of nu on -u. The prior of
-        theta is then moved by what the new g^ says the last step did.
+        u, which was decided before either: an unbiased regression of nu on -u. Returns
+        (g^new - g^old) u: what the new g^ says the last step did beyond the old prediction.
         """
         u = self._last_step
         old_ratio, old_variance = self.ratio, self.ratio_variance
-        residual = self._posterior + self.process + noise
+        residual = (self._posterior + self.process) / self._virtual_scale**2 + noise
         power = np.abs(u) ** 2
+        # an innovation larger than g's uncertainty and the noise can explain holds something
+        # the per-harmonic model does not (saturation, the map, another harmonic's step): its
+        # excess is taken as noise of this regression (covariance matching), so one odd
+        # period does not make g^ certain of a wrong value
+        residual = np.maximum(residual, np.abs(innovation) ** 2 - power * old_variance)
         gain = old_variance * np.conj(-u) / (power * old_variance + residual)
         self.ratio = old_ratio + gain * innovation
         self.ratio_variance = old_variance * residual / (power * old_variance + residual)
-        self.prior_mean = self.prior_mean - (self.ratio - old_ratio) * u
-        self.prior = self._posterior + self.process + self.ratio_variance * power
+        return (self.ratio - old_ratio) * u
 
     def mismatch(self, significance: float = 1e-3) -> list[tuple[int, float, float]]:
         """Harmonics where the rig's response differs from the model's, significantly and by more

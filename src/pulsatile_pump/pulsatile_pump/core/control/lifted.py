@@ -172,10 +172,18 @@ class LiftedWiener:
         scale = self.slope_at_flow(filtered_flow_lpm[rows]) / reference_lpm[rows]
         return scale[:, None] * self.filtered_virtual_rows
 
-    def normal_factor(self, jacobian: np.ndarray, regularisation: float) -> np.ndarray:
-        """Upper Cholesky factor of J'J + lam I, lam = regularisation * trace(J'J)/size."""
+    def normal_factor(
+        self, jacobian: np.ndarray, regularisation: float, extra: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Upper Cholesky factor of J'J + extra + lam I, lam = regularisation * trace(J'J)/size.
+
+        extra: a further (symmetric, positive semi-definite) quadratic cost on dz, e.g. the
+        expected error from an uncertain plant response.
+        """
         normal = jacobian.T @ jacobian
         lam = regularisation * float(np.trace(normal)) / self.size
+        if extra is not None:
+            normal = normal + extra
         normal[np.diag_indices_from(normal)] += lam
         try:
             return linalg.cholesky(normal, lower=False, check_finite=False)
