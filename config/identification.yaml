@@ -5,8 +5,8 @@
 #   mean taken over average_s after settling; weights of the log-map fit (Drost et al.).
 # settling: two consecutive window_s means within tolerance_lpm or noise_sigmas standard errors.
 # steps: up, back, down, back around base_duty for each amplitude, each held hold_s.
-# dynamics: candidate transfer functions (poles[i], zeros[i]); the smallest whose weighted residual
-#   is within relative_tolerance of the best-by-criterion (bic or aic) one is chosen.
+# dynamics: candidate transfer functions (poles[i], zeros[i]); the one with the least criterion (bic or
+#   aic) is chosen; candidates within strong_evidence of it are reported as not told apart.
 /**:
   ros__parameters:
     identification:
@@ -63,5 +63,5 @@
         - 1
         - 0
         criterion: bic
-        relative_tolerance: 0.01
+        strong_evidence: 6.0
         max_evaluations: 200

@@ -7,6 +7,9 @@
 The model goes to config/model.yaml (or --output), which the trajectory generator loads; the raw
 data (npz and CSV), report.json and the figures (steady_state.png like the paper's Fig. 3,
 step_response.png like its Fig. 4, bode.png) go to --folder (default bags/identify-<time>).
+The flow sensor's known filter and delay (--sensor-cutoff-hz, --sensor-order, --sensor-delay-s,
+or --sensor-from a parameters file with `sensor.*` or the flow_sensor's section; with --sim the
+rig file's sensor by default) are taken out of the model and written beside it as `sensor.*`.
 The science is in pulsatile_pump.core.identification; this module only moves data.
 """
 
@@ -37,6 +40,8 @@ from ..core.identification.programme import trim_idle
 from ..core.model import Actuator, PumpModel
 from ..core.paths import bags_dir, config_file
 from ..core.rig import SimulatedRig
+from ..core.sensor import SensorDynamics
+from ..core.yaml_io import read_ros_parameters
 
 LPM_PER_M3S = 60000.0
 """l/min per m³/s (as ros_interface, which this ROS-free path does not import)."""
@@ -70,6 +75,28 @@ def trim_to_programme(
     return trim_idle(t_s, duty, flow_lpm)
 
 
+def known_sensor(args: argparse.Namespace, rig: SimulatedRig | None = None) -> SensorDynamics | None:
+    """The flow sensor's known dynamics: the command-line settings over --sensor-from's file over
+    the simulated rig's own sensor; None when nothing is known (its lag is then fitted as plant)."""
+    params: dict = {}
+    if args.sensor_from:
+        raw = read_ros_parameters(args.sensor_from, "flow_sensor")
+        params = {k: v for k, v in raw.items() if k.startswith("sensor.")}
+        if not params and any(k.startswith("rig.") for k in raw):
+            params = SimulatedRig.from_parameters(raw, source=args.sensor_from).config.sensor.to_parameters()
+        if not params:
+            raise PumpConfigError("--sensor-from", args.sensor_from, "a file with sensor.* or rig.*")
+    elif rig is not None:
+        params = rig.config.sensor.to_parameters()
+    for name in ("cutoff_hz", "order", "delay_s"):
+        value = getattr(args, f"sensor_{name}")
+        if value is not None:
+            params[f"sensor.{name}"] = value
+    if not params:
+        return None
+    return SensorDynamics.from_parameters(params, source=args.sensor_from or "command line")
+
+
 # -- sources ------------------------------------------------------------------------------------
 
 
@@ -78,7 +105,8 @@ def from_sim(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
     rig = SimulatedRig.load(args.rig)
     if args.seed is not None:
         rig = SimulatedRig(rig.plant, replace(rig.config, seed=args.seed))
-    return identify_rig(rig, config, ProgressPrinter(args.quiet, "rig"))
+    sensor = known_sensor(args, rig)
+    return identify_rig(rig, config, ProgressPrinter(args.quiet, "rig"), sensor)
 
 
 def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> IdentificationResult:
@@ -93,7 +121,7 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
         # a rig that does not report its duty: line the played table up with the flow
         flow_t, flow, table = read_flow_and_table(args.from_bag, args.namespace)
         t, duty, flow = trim_to_programme(flow_t, aligned_duty(table, flow_t, flow), flow)
-        return fit_from_data(t, duty, flow, config, Actuator())
+        return fit_from_data(t, duty, flow, config, Actuator(), sensor=known_sensor(args))
     if record.duty.size == 0:
         raise IdentificationError(
             f"{args.from_bag}: no `duty_applied` samples: cannot line the flow up with the input"
@@ -103,14 +131,14 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
     recorded = record.model()
     actuator = recorded.actuator if recorded is not None else Actuator()
     scale = recorded.input_full_scale_counts if recorded is not None else 255.0
-    return fit_from_data(t, duty, flow, config, actuator, scale)
+    return fit_from_data(t, duty, flow, config, actuator, scale, known_sensor(args))
 
 
 def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> IdentificationResult:
     """Publish the programme on `play_once_table` and collect `flow` and `duty_applied`."""
     t, duty, flow = collect_from_graph(config, args.rate_hz, args.namespace or "", args.timeout_s,
                                        ProgressPrinter(args.quiet, "lab"))
-    return fit_from_data(t, duty, flow, config, Actuator())
+    return fit_from_data(t, duty, flow, config, Actuator(), sensor=known_sensor(args))
 
 
 def collect_from_graph(
@@ -289,8 +317,12 @@ def summary(result: IdentificationResult) -> str:
     """Human-readable report: the model and the numbers behind it."""
     rep = result.report
     std = rep["std_errors"]
-    lines = [f"structure: {rep['structure']} (criterion {rep['order_selection']['criterion']}, "
-             f"best by criterion: {rep['order_selection']['best_by_criterion']})"]
+    selection = rep["order_selection"]
+    lines = [f"structure: {selection['verdict']}"]
+    sensor = rep.get("sensor")
+    lines.append("  sensor known and taken out: " + (
+        f"filter {sensor['cutoff_hz']:g} Hz order {sensor['order']}, delay {1000 * sensor['delay_s']:g} ms"
+        if sensor else "none (the model includes the sensor's lag)"))
     for name, value in rep["parameters"].items():
         lines.append(f"  {name:>16} = {value:.5g} +- {std.get(name, float('nan')):.2g}")
     poles = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in rep["poles_rad_s"])
@@ -304,9 +336,12 @@ def summary(result: IdentificationResult) -> str:
                  f"{rep['static_fit']['weighted_rms_residual_lpm']:.2g} l/min")
     lines.append(f"  frequency fit: {ff['magnitude_rms_db']:.2f} dB, {ff['phase_rms_deg']:.1f} deg RMS over "
                  f"{ff['band_low_hz']:.2g}-{ff['band_high_hz']:.2g} Hz ({ff['points']} coherent points)")
-    lines.append("  candidates: " + "; ".join(
-        f"{row['structure']}: rms {row['rms_weighted']:.4f}, {rep['order_selection']['criterion']} "
-        f"{row[rep['order_selection']['criterion']]:.1f}" for row in rep["order_selection"]["candidates"]))
+    criterion = selection["criterion"]
+    tau = selection["residual_correlation_time"]
+    lines.append(f"  candidates ({criterion.upper()} difference to the chosen; F-test p-value of the smaller "
+                 f"of a nested pair; residual correlation time {tau:.2f}):")
+    lines += [f"    {row['structure']:<16} rms {row['rms_weighted']:.4f}  {criterion} "
+              f"{row['difference']:+8.1f}  p {row['f_test_p_value']:.2g}" for row in selection["candidates"]]
     t = rep["timings_s"]
     lines.append(f"  experiment {rep['experiment_duration_s']:.1f} s; fits {t['total_fit_s']:.2f} s "
                  f"(static {t['static_fit_s']:.3f} s, dynamics incl. order selection "
@@ -325,7 +360,7 @@ def write_outputs(result: IdentificationResult, args: argparse.Namespace, source
         written += write_figures(result, folder)
     header = (f"Identified by `identify` from {source} on {time.strftime('%Y-%m-%d %H:%M:%S')}: "
               f"{result.report['structure']}; report and data in {folder}")
-    written.insert(0, result.model.save(args.output, header))
+    written.insert(0, result.save_model(args.output, header))
     return written
 
 
@@ -347,6 +382,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--rate-hz", type=float, default=1000.0, help="graph: the pump's sample rate (Hz)")
     parser.add_argument("--timeout-s", type=float, default=30.0,
                         help="graph: give up after this long without data")
+    parser.add_argument("--sensor-cutoff-hz", type=float, default=None,
+                        help="the flowmeter's output filter setting (Hz; Transonic: 10, 40, 100, 160)")
+    parser.add_argument("--sensor-order", type=int, default=None,
+                        help="order of that filter (default 2; 0 = no filter)")
+    parser.add_argument("--sensor-delay-s", type=float, default=None,
+                        help="delay from the flow to a DAQ sample (s)")
+    parser.add_argument("--sensor-from", default=None, metavar="FILE",
+                        help="sensor.* from a parameters file (flow_sensor's section, or a rig file)")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser

@@ -313,8 +313,11 @@ class PumpModel:
         except (TypeError, ValueError) as exc:
             raise PumpConfigError(f"{prefix}*", str(exc), "numbers of the documented types", source) from exc
 
-    def save(self, path: str | Path, header: str = "", prefix: str = "model.") -> Path:
-        """Write as a ROS 2 parameters file with the unit of every field in the header."""
+    def save(
+        self, path: str | Path, header: str = "", prefix: str = "model.", extra: dict[str, Any] | None = None
+    ) -> Path:
+        """Write as a ROS 2 parameters file with the unit of every field in the header; `extra`
+        parameters (e.g. the known sensor's sensor.*) go in the same section, and `load` ignores them."""
         units = (
             "Units: u (pump input) and x (virtual flow) in PWM counts, input_full_scale_counts\n"
             "counts = duty 1.0; P(s) = numerator/denominator in s (descending powers, rad/s),\n"
@@ -323,7 +326,7 @@ class PumpModel:
             "resolution the duty is quantised to (8 = analogWrite)."
         )
         text = (header + "\n" if header else "") + units
-        return write_ros_parameters(path, self.to_parameters(prefix), text)
+        return write_ros_parameters(path, {**self.to_parameters(prefix), **(extra or {})}, text)
 
     @classmethod
     def load(cls, path: str | Path, prefix: str = "model.", node_name: str | None = None) -> PumpModel:

@@ -13,6 +13,14 @@ install), activate starts acquisition, deactivate stops it, cleanup releases the
 
 `source: sim` reads the simulated rig's analog output (sim_pump with `analog_output: true`
 publishes its sensor volts and sync pulse on `sim/analog`) through the same code path.
+
+`sensor.cutoff_hz` is the Transonic's output filter setting (10, 40, 100 or 160 Hz, nothing
+else: core.sensor.TRANSONIC_FILTER_SETTINGS_HZ), `sensor.order` its order and `sensor.delay_s`
+the delay from the flow to a DAQ sample: the known sensor dynamics the identification takes
+out and the controller allows for; the status reports them. With `source: sim` and
+`sensor.simulate: true` this node is the simulated meter: it applies them to `sim/analog`
+(then turn the sim rig's own sensor off, rig.sensor_filter_order 0 and rig.sensor_delay_s 0,
+or the signal is filtered twice).
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from std_msgs.msg import Float64MultiArray, String
 
 from .. import ros_interface as ri
+from ..core.sensor import MAX_SENSOR_DELAY_S, TRANSONIC_FILTER_SETTINGS_HZ, SensorDynamics, SensorLine
 from .common import ParameterGuard, ParamSpec, run_node
 
 NI_DAQMX_HELP = (
@@ -66,7 +75,25 @@ SPECS = [
     ParamSpec("offset_lpm", 0.0, "calibration: flow at 0 V, l/min", -100.0, 100.0),
     ParamSpec("sync_threshold_volts", 2.5, "rising edge of the sync pulse, V", -10.0, 10.0),
     ParamSpec("autostart", True, "configure and activate at start"),
+    ParamSpec("sensor.cutoff_hz", 160.0, "Transonic output filter setting: 10, 40, 100 or 160 Hz",
+              10.0, 160.0, read_only=True),
+    ParamSpec("sensor.order", 2, "order of that (Butterworth) filter; 0 = none", 0, 8, read_only=True),
+    ParamSpec("sensor.delay_s", 0.0, "delay from the flow to a DAQ sample, s", 0.0, MAX_SENSOR_DELAY_S,
+              read_only=True),
+    ParamSpec("sensor.simulate", False, "source sim: apply the filter and delay to sim/analog",
+              read_only=True),
 ]
+
+
+def sensor_of(params: dict[str, Any]) -> SensorDynamics:
+    """The known sensor dynamics from the parameters (refused unless a Transonic filter setting)."""
+    if float(params["sensor.cutoff_hz"]) not in TRANSONIC_FILTER_SETTINGS_HZ:
+        allowed = ", ".join(f"{v:g}" for v in TRANSONIC_FILTER_SETTINGS_HZ)
+        raise ValueError(f"sensor.cutoff_hz = {params['sensor.cutoff_hz']} is not a Transonic filter "
+                         f"setting: allowed {allowed} Hz")
+    return SensorDynamics.from_parameters(
+        {k: params[k] for k in ("sensor.cutoff_hz", "sensor.order", "sensor.delay_s")}
+    )
 
 
 def volts_to_lpm(volts: np.ndarray, scale_lpm_per_volt: float, offset_lpm: float) -> np.ndarray:
@@ -136,6 +163,8 @@ class SimSource:
         self.queue: list[tuple[np.ndarray, np.ndarray]] = []
         self.cond = threading.Condition()
         self.running = False  # like a stopped DAQ task: nothing is acquired while inactive
+        self.sensor = sensor_of(params) if params["sensor.simulate"] else None
+        self.line: SensorLine | None = None  # built at the first block, settled at its level
         self.sub = node.create_subscription(
             Float64MultiArray, SIM_ANALOG_TOPIC, self._on_block, ri.STREAM_QOS
         )
@@ -148,7 +177,12 @@ class SimSource:
         with self.cond:
             if not self.running:
                 return
-            self.queue.append((data[n : 2 * n], data[2 * n :]))
+            volts = data[n : 2 * n]
+            if self.sensor is not None:
+                if self.line is None:
+                    self.line = SensorLine(self.sensor, float(self.node.params["sample_rate_hz"]), volts[0])
+                volts = self.line.run(volts)
+            self.queue.append((volts, data[2 * n :]))
             self.cond.notify_all()
 
     def start(self) -> None:
@@ -204,6 +238,7 @@ class FlowSensor(LifecycleNode):
             )
         if candidate["scale_lpm_per_volt"] == 0.0:
             raise ValueError("scale_lpm_per_volt = 0 is invalid: allowed a non-zero calibration")
+        sensor_of(candidate).discrete_sos(candidate["sample_rate_hz"])  # a cutoff below the Nyquist rate
 
     # -- lifecycle ------------------------------------------------------------------------------
 
@@ -303,6 +338,8 @@ class FlowSensor(LifecycleNode):
                 source=self.params["source"],
                 samples=self.samples,
                 periods=self.periods,
+                sensor={**sensor_of(self.params.values).to_parameters(""),
+                        "simulated": bool(self.params["sensor.simulate"]) and self.params["source"] == "sim"},
                 last_error=self.last_error,
             )
         )

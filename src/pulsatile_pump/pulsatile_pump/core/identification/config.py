@@ -41,7 +41,7 @@ _PARAMETER_NAMES = {
     "dynamics.candidate_poles": "candidate_poles",
     "dynamics.candidate_zeros": "candidate_zeros",
     "dynamics.criterion": "order_criterion",
-    "dynamics.relative_tolerance": "order_relative_tolerance",
+    "dynamics.strong_evidence": "order_strong_evidence",
     "dynamics.max_evaluations": "max_evaluations",
 }
 
@@ -68,7 +68,7 @@ class IdentificationConfig:
     candidate_poles: tuple[int, ...] = (1, 2, 3, 3, 4)
     candidate_zeros: tuple[int, ...] = (0, 0, 0, 1, 0)
     order_criterion: str = "bic"
-    order_relative_tolerance: float = 0.01
+    order_strong_evidence: float = 6.0
     max_evaluations: int = 200
 
     def __post_init__(self) -> None:
@@ -125,7 +125,7 @@ class IdentificationConfig:
                 raise PumpConfigError(f"dynamics.candidate_zeros[{i}]", n_zeros, f"0..{n_poles - 1} (proper)")
         if self.order_criterion not in ORDER_CRITERIA:
             raise PumpConfigError("dynamics.criterion", self.order_criterion, f"one of {ORDER_CRITERIA}")
-        require_range("dynamics.relative_tolerance", self.order_relative_tolerance, 0.0, 1.0)
+        require_range("dynamics.strong_evidence", self.order_strong_evidence, 0.0, 100.0)
         if int(self.max_evaluations) < 10:
             raise PumpConfigError("dynamics.max_evaluations", self.max_evaluations, "an integer >= 10")
 

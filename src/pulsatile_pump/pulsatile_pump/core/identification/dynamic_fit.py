@@ -8,7 +8,9 @@ model at 1 kHz without biasing the damping:
      exactly for the piecewise-constant input (ZOH + `lfilter`, discretisation.py), residuals
      weighted by 1/sigma_x(t) (the noise on x is heteroscedastic after the log inversion);
   3. unknown initial conditions: an output offset and the n initial filter states enter
-     the output linearly and are eliminated at every evaluation (variable projection).
+     the output linearly and are eliminated at every evaluation (variable projection);
+  4. a known sensor filter (sensor_model.py) is cascaded with the model when it is simulated,
+     so the fitted P(s) is the plant before the sensor.
 Stability is enforced by the parametrisation (structure.py): every parameter vector is a
 stable model; `check_fit` refuses what is still untrustworthy.
 """
@@ -23,7 +25,8 @@ from scipy.optimize import least_squares
 
 from .discretisation import block_means, choose_block, zoh_discretise
 from .errors import InsufficientExcitationError, UnstableFitError
-from .starts import arx_start, embed, naive_start, project_poles
+from .sensor_model import SensorFilter
+from .starts import arx_start, embed, naive_start, project_poles, resonance_scan_start
 from .structure import Structure, derived_jacobian, describe, polynomials
 
 __all__ = [
@@ -40,7 +43,7 @@ class OutputErrorProblem:
     """
 
     def __init__(self, u_counts: np.ndarray, x_counts: np.ndarray, weights: np.ndarray, rate_hz: float,
-                 structure: Structure, block: int | None = None):
+                 structure: Structure, block: int | None = None, sensor: SensorFilter | None = None):
         u = np.asarray(u_counts, dtype=float)
         x = np.asarray(x_counts, dtype=float)
         w = np.asarray(weights, dtype=float)
@@ -52,11 +55,14 @@ class OutputErrorProblem:
         self.u, self.x, self.w = u, x, w
         self.dt = 1.0 / rate_hz
         self.structure = structure
+        self.sensor = sensor
         self.u_ref = float(self.u[0])
         self.evaluations = 0
 
     def discrete(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         numerator, denominator = polynomials(self.structure, theta)
+        if self.sensor is not None:
+            numerator, denominator = self.sensor.cascade(numerator, denominator)
         return zoh_discretise(numerator, denominator, self.dt, self.block)
 
     def simulate(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,6 +98,26 @@ class OutputErrorProblem:
         model = forced + basis @ (coef / scale)
         return (self.x - model) * self.w, model
 
+    def profile_cost(self, theta: np.ndarray) -> tuple[float, float]:
+        """(weighted residual sum of squares, DC gain) with the gain eliminated too: for start scans."""
+        with np.errstate(all="ignore"):
+            forced, basis = self.simulate(np.concatenate([[0.0], theta[1:]]))
+            columns = np.column_stack([forced, basis]) * self.w[:, None]
+            target = self.x * self.w
+            scale = np.linalg.norm(columns, axis=0)
+        if not np.all(np.isfinite(columns)) or not np.all(scale > 0.0):
+            return float("inf"), 1.0
+        columns /= scale
+        gram = columns.T @ columns
+        gram[np.diag_indices_from(gram)] += 1e-12
+        projection = columns.T @ target
+        try:
+            coef = np.linalg.solve(gram, projection)
+        except np.linalg.LinAlgError:
+            return float("inf"), 1.0
+        cost = float(target @ target - projection @ coef)
+        return cost, float(coef[0] / scale[0])
+
     def residuals(self, theta: np.ndarray) -> np.ndarray:
         """Weighted residuals; a large constant where the parameters leave the meaningful range
         (poles beyond e^20 rad/s or below e^-20) or the simulation overflows, so the optimiser backs off."""
@@ -117,7 +143,7 @@ class DynamicFit:
     parameters: dict[str, float]
     std_errors: dict[str, float]
     residual_sum_squares: float  # weighted
-    samples: int
+    samples: int  # fitted (block-mean) samples
     model_x_counts: np.ndarray
     nfev: int
     fit_percent: float  # tfest's NRMSE fit, 100 (1 - |x - x_model| / |x - mean x|)
@@ -125,6 +151,7 @@ class DynamicFit:
     message: str = ""
     start: str = ""
     covariance_theta: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    weighted_residuals: np.ndarray = field(default_factory=lambda: np.zeros(0))  # of the fitted samples
 
     @property
     def poles(self) -> np.ndarray:
@@ -135,11 +162,14 @@ class DynamicFit:
         """All estimated numbers: transfer function plus offset and initial states."""
         return self.structure.n_parameters + 1 + self.structure.poles
 
-    def criterion(self, name: str) -> float:
-        """AIC or BIC for Gaussian errors of unknown variance."""
+    def criterion(self, name: str, correlation_time: float = 1.0) -> float:
+        """AIC or BIC for Gaussian errors of unknown variance, with `correlation_time` samples per
+        independent one (1 for white residuals): the log-likelihood and the sample count that
+        BIC's penalty uses are those of n / correlation_time independent samples."""
         n = self.samples
-        base = n * np.log(self.residual_sum_squares / n)
-        penalty = 2.0 if name == "aic" else np.log(n)
+        effective = n / max(correlation_time, 1.0)
+        base = effective * np.log(self.residual_sum_squares / n)
+        penalty = 2.0 if name == "aic" else np.log(effective)
         return float(base + penalty * self.n_free)
 
 
@@ -150,27 +180,31 @@ def fit_structure(
     rate_hz: float,
     structure: Structure,
     max_evaluations: int = 200,
-    starts: tuple[str, ...] = ("naive", "arx"),
+    starts: tuple[str, ...] = ("scan", "arx", "naive"),
     warm: DynamicFit | None = None,
-    good_enough: float = 1.1,
+    sensor: SensorFilter | None = None,
 ) -> DynamicFit:
     """Output-error fit of one structure from each start (warm first, if given); keeps the best.
 
-    Stops trying starts once one reaches a weighted residual mean square below `good_enough`
-    (1 = residuals at the noise level the weights assume), or once two have converged to
-    the same cost: a third start would only cost time.
+    Every start is refined unless two have already converged to the same cost (a further
+    start would only cost time). No start is skipped because a fit looks "good enough": at a
+    high noise level a model without the resonance explains all but a small share of the
+    residual, and only the comparison of the starts' costs finds the one that has it.
     """
-    problem = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure)
+    problem = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, sensor=sensor)
     initial: list[tuple[str, np.ndarray]] = []
     if warm is not None:
         initial.append((f"warm from {warm.structure.label}", embed(warm, structure)))
     for name in starts:
-        if name == "arx":
+        if name == "scan":
+            if structure.pairs and not has_shape(warm, structure):
+                initial.append(("scan", resonance_scan_start(problem, structure, warm)))
+        elif name == "arx":
             initial.append(("arx", arx_start(structure, problem.u, problem.x, rate_hz)))
         elif name == "naive":
             initial.append(("naive", naive_start(structure)))
         else:
-            raise ValueError(f"start {name!r}: allowed 'naive', 'arx'")
+            raise ValueError(f"start {name!r}: allowed 'scan', 'arx', 'naive'")
     best = None
     costs: list[float] = []
     for name, theta0 in initial:
@@ -180,13 +214,13 @@ def fit_structure(
         cost = float(np.sum(solution.fun**2))
         if best is None or cost < best[0]:
             best = (cost, solution, name)
-        if cost / problem.x.size < good_enough or any(abs(cost - c) <= 1e-6 * cost for c in costs):
+        if any(abs(cost - c) <= 1e-6 * cost for c in costs):
             break
         costs.append(cost)
     assert best is not None
     cost, solution, start_name = best
     theta = solution.x
-    full_rate = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, block=1)
+    full_rate = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, block=1, sensor=sensor)
     _, model = full_rate.solve(theta)
     n = problem.x.size
     jac = solution.jac
@@ -205,8 +239,19 @@ def fit_structure(
     return DynamicFit(
         structure, theta, numerator, denominator, describe(structure, theta), std, cost, n, model,
         problem.evaluations, fit_percent, bool(solution.success), str(solution.message), start_name,
-        covariance,
+        covariance, np.asarray(solution.fun, dtype=float),
     )
+
+
+def has_shape(fit: DynamicFit | None, structure: Structure) -> bool:
+    """Whether a smaller fit already has the structure's kind of poles (a real one when the structure
+    has one, and an underdamped pair): then its warm start sits at the resonance, no scan needed."""
+    if fit is None:
+        return False
+    poles = fit.poles
+    has_pair = bool(np.any(poles.imag > 1e-9))
+    has_real = bool(np.any(np.abs(poles.imag) <= 1e-9))
+    return has_pair and (has_real or not structure.real_poles)
 
 
 def check_fit(fit: DynamicFit, rate_hz: float, max_relative_std: float) -> None:

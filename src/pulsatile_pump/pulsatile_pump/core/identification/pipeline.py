@@ -3,12 +3,18 @@
 `identify_rig` plays the programme on a SimulatedRig; `fit_from_data` fits a recording from a
 bag or the node graph; both end in `fit_experiment`, which returns the model (a PumpModel
 ready for `model.save('config/model.yaml')`) and a report of every number behind it.
+
+With `sensor` (the flowmeter's known filter and delay, core.sensor.SensorDynamics) the model is
+the plant *before* the sensor: the delay is shifted out of the flow record and the filter is
+simulated after the model (sensor_model.py). Without it the sensor's lag is fitted as if it
+were the plant's.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,6 +23,7 @@ from scipy import signal
 from ..errors import PumpConfigError
 from ..model import Actuator, PumpModel
 from ..rig import SimulatedRig
+from ..sensor import SensorDynamics
 from .config import IdentificationConfig
 from .data import LEVEL, ExperimentData
 from .dynamic_fit import DynamicFit, check_fit
@@ -24,6 +31,7 @@ from .errors import InsufficientExcitationError
 from .frequency import FrequencyFit, frequency_fit
 from .order_selection import OrderSelection, select_order
 from .programme import ProgressCallback, run_on_rig, segment_recording
+from .sensor_model import delay_samples, sensor_filter
 from .settling import window_statistics
 from .static_fit import StaticFit, fit_nonlinearity
 
@@ -52,6 +60,20 @@ class IdentificationResult:
     steps: StepData
     frequency: FrequencyFit
     timings_s: dict[str, float] = field(default_factory=dict)
+    sensor: SensorDynamics | None = None  # the known sensor taken out of the model (None: none known)
+
+    def sensor_parameters(self) -> dict[str, Any]:
+        """sensor.* for the model file: the sensor dynamics NOT in the model, which a controller must
+        take into account (order 0, no delay when none was known: the model holds the sensor's lag)."""
+        return (self.sensor or SensorDynamics(order=0)).to_parameters("sensor.")
+
+    def save_model(self, path: str | Path, header: str = "") -> Path:
+        """The model file: model.* and, in the same section, sensor.* (PumpModel.load ignores them)."""
+        note = (header + "\n" if header else "") + (
+            "sensor.*: the flow sensor's known filter and delay, taken out of the model (the model is\n"
+            "the flow before the sensor); order 0 and no delay: none known, the model includes its lag."
+        )
+        return self.model.save(path, note, extra=self.sensor_parameters())
 
 
 def level_statistics(
@@ -85,8 +107,9 @@ def fit_experiment(
     config: IdentificationConfig | None = None,
     actuator: Actuator | None = None,
     name: str = "identified",
+    sensor: SensorDynamics | None = None,
 ) -> IdentificationResult:
-    """Fit the Wiener model to a segmented experiment."""
+    """Fit the Wiener model to a segmented experiment (with a known sensor: the plant before it)."""
     config = config or IdentificationConfig()
     rate = data.sample_rate_hz
     timings: dict[str, float] = {}
@@ -103,9 +126,11 @@ def fit_experiment(
 
     t1 = time.perf_counter()
     start, stop = data.step_range()
+    lag = delay_samples(sensor, rate)  # the flow at sample k + lag answers the input at sample k
+    stop = min(stop, data.flow_lpm.size - lag)
     window = slice(start, stop)
     u = data.u_counts[window]
-    flow = data.flow_lpm[window]
+    flow = data.flow_lpm[start + lag:stop + lag]
     x = static.nonlinearity.virtual(flow)
     w = virtual_flow_weights(static, flow, noise_lpm, rate)
     largest_step = max(
@@ -120,8 +145,8 @@ def fit_experiment(
             f"Raise steps.amplitudes_duty."
         )
     selection = select_order(
-        u, x, w, rate, config.candidates, config.order_criterion, config.order_relative_tolerance,
-        config.max_evaluations,
+        u, x, w, rate, config.candidates, config.order_criterion, config.order_strong_evidence,
+        config.max_evaluations, sensor_filter(sensor, rate),
     )
     dynamics = selection.chosen
     check_fit(dynamics, rate, config.max_relative_std)
@@ -134,11 +159,17 @@ def fit_experiment(
         data.input_full_scale_counts,
         name,
     )
-    frequency = frequency_fit(u, x, rate, dynamics.numerator, dynamics.denominator)
+    seen = sensor_filter(sensor, rate)  # x is the flow as the sensor saw it: compare the model so
+    numerator, denominator = (dynamics.numerator, dynamics.denominator) if seen is None else seen.cascade(
+        dynamics.numerator, dynamics.denominator)
+    frequency = frequency_fit(u, x, rate, numerator, denominator)
     timings["total_fit_s"] = time.perf_counter() - t0
     steps = StepData(data.t_s[window], u, x, w, dynamics.model_x_counts)
     report = build_report(model, static, dynamics, selection, frequency, data, noise_lpm, timings)
-    return IdentificationResult(model, report, data, static, dynamics, selection, steps, frequency, timings)
+    report["sensor"] = None if sensor is None else sensor.to_parameters("")
+    return IdentificationResult(
+        model, report, data, static, dynamics, selection, steps, frequency, timings, sensor
+    )
 
 
 def build_report(
@@ -176,8 +207,10 @@ def build_report(
         "frequency_fit": frequency.errors(),
         "order_selection": {
             "criterion": selection.criterion,
-            "relative_tolerance": selection.relative_tolerance,
-            "best_by_criterion": selection.best_by_criterion.structure.label,
+            "strong_evidence": selection.strong_evidence,
+            "residual_correlation_time": selection.correlation_time,
+            "verdict": selection.verdict(),
+            "not_told_apart": [f.structure.label for f in selection.not_told_apart],
             "candidates": selection.table(),
             "failures": selection.failures,
         },
@@ -190,11 +223,16 @@ def build_report(
 
 def identify_rig(
     rig: SimulatedRig, config: IdentificationConfig | None = None, progress: ProgressCallback | None = None,
+    sensor: SensorDynamics | None = None,
 ) -> IdentificationResult:
-    """Run the programme once on the simulated rig and fit; the model gets the rig's actuator."""
+    """Run the programme once on the simulated rig and fit; the model gets the rig's actuator.
+
+    `sensor`: the flowmeter's dynamics as the lab knows them (e.g. rig.config.sensor); None
+    fits the sensor's lag into the plant, as before sensors were known.
+    """
     config = config or IdentificationConfig()
     data = run_on_rig(rig, config, progress)
-    return fit_experiment(data, config, rig.plant.actuator)
+    return fit_experiment(data, config, rig.plant.actuator, sensor=sensor)
 
 
 def fit_from_data(
@@ -204,8 +242,10 @@ def fit_from_data(
     config: IdentificationConfig | None = None,
     actuator: Actuator | None = None,
     input_full_scale_counts: float = 255.0,
+    sensor: SensorDynamics | None = None,
 ) -> IdentificationResult:
-    """Fit a recording of the programme (uniform samples: time s, applied duty, flow l/min)."""
+    """Fit a recording of the programme (uniform samples: time s, applied duty, flow l/min);
+    `sensor` as in identify_rig."""
     config = config or IdentificationConfig()
     data = segment_recording(t_s, duty, flow_lpm, config, input_full_scale_counts)
-    return fit_experiment(data, config, actuator)
+    return fit_experiment(data, config, actuator, sensor=sensor)

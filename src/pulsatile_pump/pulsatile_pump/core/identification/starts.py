@@ -10,7 +10,7 @@ from scipy import signal
 from .structure import Structure
 
 if TYPE_CHECKING:
-    from .dynamic_fit import DynamicFit
+    from .dynamic_fit import DynamicFit, OutputErrorProblem
 
 
 def _decimated(
@@ -92,3 +92,38 @@ def embed(fit: DynamicFit, structure: Structure) -> np.ndarray:
     known = fit.theta[1 + fit.structure.poles:]
     zeros[: min(known.size, zeros.size)] = known[: zeros.size]
     return np.concatenate([theta, zeros])
+
+
+SCAN_DAMPINGS = (0.02, 0.06, 0.2, 0.6)
+
+
+def resonance_scan_start(
+    problem: OutputErrorProblem, structure: Structure, warm: DynamicFit | None
+) -> np.ndarray:
+    """Initial estimate from a scan of the resonance: the best of a grid of (frequency, damping).
+
+    The output-error cost has a local minimum without the resonance wherever the starting
+    pair is far from it, and a noisy record hides it from the ARX fit; for a fixed pair the
+    gain, offset and initial states are linear, so each grid point costs one simulation.
+    The other poles: the real poles of the smaller fit (`warm`), slowest first, else 3 rad/s,
+    then fast ones (20x the pair) to fill the structure.
+    """
+    top_hz = min(50.0, 0.3 / (problem.dt * problem.block))
+    frequencies = np.geomspace(0.5, top_hz, 48)
+    known_real = sorted(-p.real for p in warm.poles if abs(p.imag) <= 1e-9) if warm is not None else []
+    others = structure.poles - 2
+    best: tuple[float, np.ndarray] | None = None
+    for f in frequencies:
+        omega = 2.0 * np.pi * f
+        real = (known_real or [3.0])[:others]
+        real += [20.0 * omega * (k + 1) for k in range(others - len(real))]
+        for zeta in SCAN_DAMPINGS:
+            pair = omega * complex(-zeta, np.sqrt(1.0 - zeta**2))
+            poles = np.array([-r for r in real] + [pair, np.conj(pair)])
+            theta = project_poles(structure, poles, 1.0, structure.zeros)
+            cost, gain = problem.profile_cost(theta)
+            if best is None or cost < best[0]:
+                theta[0] = np.log(max(gain, 1e-3))
+                best = (cost, theta)
+    assert best is not None
+    return best[1]

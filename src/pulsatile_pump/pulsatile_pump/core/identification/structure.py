@@ -43,11 +43,11 @@ def polynomials(structure: Structure, theta: np.ndarray) -> tuple[np.ndarray, np
     denominator = np.array([1.0])
     i = 1
     for _ in range(structure.real_poles):
-        denominator = np.polymul(denominator, [1.0, np.exp(theta[i])])
+        denominator = np.convolve(denominator, [1.0, np.exp(theta[i])])
         i += 1
     for _ in range(structure.pairs):
         omega, zeta = np.exp(theta[i]), np.exp(theta[i + 1])
-        denominator = np.polymul(denominator, [1.0, 2.0 * zeta * omega, omega * omega])
+        denominator = np.convolve(denominator, [1.0, 2.0 * zeta * omega, omega * omega])
         i += 2
     zeros = np.concatenate([theta[i:i + structure.zeros][::-1], [1.0]])  # b_m ... b_1, 1
     numerator = gain * denominator[-1] * zeros
