@@ -143,3 +143,60 @@ def test_whole_experiment_bound_adds_the_map_uncertainty_to_the_dc_gain_only():
     assert whole["dc_gain"] > 1.02 * steps_only["dc_gain"]
     for name in ("slow_pole_rad_s", "resonance_hz", "damping"):
         assert whole[name] == pytest.approx(steps_only[name], rel=0.05)
+
+
+def test_a_resonance_that_is_a_small_share_of_the_residual_is_still_chosen_by_bic():
+    """At high noise the resonance explains well under 1 % of the residual, yet a likelihood gain
+    far above BIC's penalty: a share-of-residual rule picks one pole, the criterion three."""
+    u = step_input(amplitudes=(10.0, 20.0, 40.0) * 3)  # 40 s of steps
+    rng = np.random.default_rng(11)
+    x = simulate(PAPER_NUM, PAPER_DEN, u) + 20.0 * rng.standard_normal(u.size)
+    selection = select_order(u, x, np.full(u.size, 1.0 / 20.0), RATE, [(1, 0), (3, 0)])
+    one, three = sorted(selection.fits, key=lambda f: f.structure.poles)
+    assert (one.residual_sum_squares - three.residual_sum_squares) < 0.01 * three.residual_sum_squares
+    assert selection.chosen.structure == Structure(3, 0)
+    assert selection.value(one) - selection.value(three) > selection.strong_evidence
+    assert selection.f_test_p_value(one, three) < 1e-6
+    assert "strong evidence" in selection.verdict()
+
+
+def test_candidates_within_the_evidence_threshold_are_reported_as_not_told_apart():
+    u = step_input()
+    x = simulate(PAPER_NUM, PAPER_DEN, u) + 1.0 * np.random.default_rng(12).standard_normal(u.size)
+    clear = select_order(u, x, np.ones(u.size), RATE, [(1, 0), (3, 0), (3, 1)])
+    assert clear.chosen.structure == Structure(3, 0)
+    assert all(f.structure == Structure(3, 1) for f in clear.not_told_apart)  # one zero more: BIC +~8
+    vague = select_order(u, x, np.ones(u.size), RATE, [(1, 0), (3, 0), (3, 1)], strong_evidence=1e9)
+    assert {f.structure for f in vague.not_told_apart} == {Structure(1, 0), Structure(3, 1)}
+    assert "cannot tell it apart" in vague.verdict()
+    rows = {row["structure"]: row for row in vague.table()}
+    assert rows["3 poles, 0 zeros"]["difference"] == 0.0
+    assert 0.0 <= rows["3 poles, 1 zeros"]["f_test_p_value"] <= 1.0
+
+
+def test_correlation_time_is_one_for_white_residuals_and_counts_coloured_ones():
+    from pulsatile_pump.core.identification.order_selection import correlation_time
+
+    rng = np.random.default_rng(13)
+    white = rng.standard_normal(20000)
+    assert correlation_time(white) == pytest.approx(1.0, abs=0.05)
+    rho = 0.5  # AR(1): integrated autocorrelation time (1 + rho) / (1 - rho) = 3
+    coloured = signal.lfilter([1.0], [1.0, -rho], white)
+    assert correlation_time(coloured) == pytest.approx(3.0, rel=0.1)
+
+
+def test_a_known_sensor_filter_is_taken_out_of_the_fit():
+    from pulsatile_pump.core.identification.sensor_model import sensor_filter
+    from pulsatile_pump.core.sensor import SensorDynamics, SensorLine
+
+    u = step_input()
+    x_plant = simulate(PAPER_NUM, PAPER_DEN, u)
+    sensor = SensorDynamics(cutoff_hz=10.0, order=2)  # the slowest Transonic setting
+    line = SensorLine(sensor, RATE, x_plant[0])
+    x = line.run(x_plant) + 0.5 * np.random.default_rng(14).standard_normal(u.size)
+    seen = sensor_filter(sensor, RATE)
+    known = fit_structure(u, x, np.full(u.size, 2.0), RATE, Structure(3, 0), sensor=seen)
+    for name, truth in TRUE.items():
+        assert abs(known.parameters[name] - truth) < 4.0 * known.std_errors[name], name
+    unknown = fit_structure(u, x, np.full(u.size, 2.0), RATE, Structure(3, 0))
+    assert abs(unknown.parameters["damping"] - TRUE["damping"]) > 10.0 * unknown.std_errors["damping"]

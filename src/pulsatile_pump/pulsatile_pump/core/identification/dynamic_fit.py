@@ -35,6 +35,15 @@ __all__ = [
 ]
 
 
+DIFF_STEP = 1e-6
+"""Finite-difference step of the Jacobian, absolute (the parameters are logarithms or zero
+coefficients, of order 1). The simulated response carries rounding of about 1e-12 relative
+(the ZOH polynomial of a model with the sensor's fast poles cascaded is ill-conditioned);
+MINPACK's default relative step (1.5e-8 |theta|, smaller still for a log gain near 0) turns
+that into Jacobian noise of percents, stalls the optimiser and shrinks the standard errors;
+at 1e-6 the rounding costs 1e-6 and the truncation about 1e-6 too."""
+
+
 class OutputErrorProblem:
     """Weighted output-error residuals of a structure on one record (u, x at rate_hz).
 
@@ -118,6 +127,16 @@ class OutputErrorProblem:
         cost = float(target @ target - projection @ coef)
         return cost, float(coef[0] / scale[0])
 
+    def jacobian(self, theta: np.ndarray) -> np.ndarray:
+        """Forward-difference Jacobian of the residuals with the absolute step DIFF_STEP."""
+        base = self.residuals(theta)
+        columns = np.empty((base.size, theta.size))
+        for i in range(theta.size):
+            shifted = np.array(theta, dtype=float)
+            shifted[i] += DIFF_STEP
+            columns[:, i] = (self.residuals(shifted) - base) / DIFF_STEP
+        return columns
+
     def residuals(self, theta: np.ndarray) -> np.ndarray:
         """Weighted residuals; a large constant where the parameters leave the meaningful range
         (poles beyond e^20 rad/s or below e^-20) or the simulation overflows, so the optimiser backs off."""
@@ -184,32 +203,35 @@ def fit_structure(
     warm: DynamicFit | None = None,
     sensor: SensorFilter | None = None,
 ) -> DynamicFit:
-    """Output-error fit of one structure from each start (warm first, if given); keeps the best.
+    """Output-error fit of one structure from each start; keeps the best.
 
-    Every start is refined unless two have already converged to the same cost (a further
-    start would only cost time). No start is skipped because a fit looks "good enough": at a
-    high noise level a model without the resonance explains all but a small share of the
-    residual, and only the comparison of the starts' costs finds the one that has it.
+    Starts: the smaller candidate's fit (`warm`) when given; the resonance scan when the
+    structure has a pair the warm start lacks; 'arx' and 'naive' only when neither applies.
+    Every start is refined unless two have already converged to the same cost. No start is
+    skipped because a fit looks "good enough": at a high noise level a model without the
+    resonance explains all but a small share of the residual, and only the comparison of
+    the starts' costs finds the one that has it.
     """
     problem = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, sensor=sensor)
     initial: list[tuple[str, np.ndarray]] = []
     if warm is not None:
         initial.append((f"warm from {warm.structure.label}", embed(warm, structure)))
+    if "scan" in starts and structure.pairs and not has_shape(warm, structure):
+        initial.append(("scan", resonance_scan_start(problem, structure, warm)))
     for name in starts:
-        if name == "scan":
-            if structure.pairs and not has_shape(warm, structure):
-                initial.append(("scan", resonance_scan_start(problem, structure, warm)))
-        elif name == "arx":
-            initial.append(("arx", arx_start(structure, problem.u, problem.x, rate_hz)))
-        elif name == "naive":
-            initial.append(("naive", naive_start(structure)))
-        else:
+        if name not in ("scan", "arx", "naive"):
             raise ValueError(f"start {name!r}: allowed 'scan', 'arx', 'naive'")
+    if not initial:
+        if "arx" in starts:
+            initial.append(("arx", arx_start(structure, problem.u, problem.x, rate_hz)))
+        if "naive" in starts:
+            initial.append(("naive", naive_start(structure)))
     best = None
     costs: list[float] = []
     for name, theta0 in initial:
         solution = least_squares(
-            problem.residuals, np.clip(theta0, -12.0, 12.0), method="lm", max_nfev=max_evaluations
+            problem.residuals, np.clip(theta0, -12.0, 12.0), method="lm", max_nfev=max_evaluations,
+            jac=problem.jacobian,
         )
         cost = float(np.sum(solution.fun**2))
         if best is None or cost < best[0]:
