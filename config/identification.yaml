@@ -4,7 +4,9 @@
 #   simulated rig; table_hold_s each when played as one table through play_once_table), the
 #   mean taken over average_s after settling; weights of the log-map fit (Drost et al.).
 # settling: two consecutive window_s means within tolerance_lpm or noise_sigmas standard errors.
-# steps: up, back, down, back around base_duty for each amplitude, each held hold_s.
+# steps: up, back, down, back around base_duty for each amplitude, each held hold_s; then prbs_s of
+#   a pseudo-random binary sequence (bits of prbs_bit_s) between base_duty +- the largest amplitude
+#   (0 = none, the paper's programme and the API's default).
 # dynamics: candidate transfer functions (poles[i], zeros[i]); the one with the least criterion (bic or
 #   aic) is chosen; candidates within strong_evidence of it are reported as not told apart.
 /**:
@@ -48,6 +50,8 @@
         - 0.16
         hold_s: 1.5
         min_snr: 5.0
+        prbs_s: 8.0
+        prbs_bit_s: 0.02
       dynamics:
         max_relative_std: 0.25
         candidate_poles:

@@ -123,7 +123,7 @@ def test_steps_too_small_for_the_noise_are_an_error():
 
 
 def test_config_file_and_bad_values():
-    assert IdentificationConfig.load(config_file("identification.yaml")) == IdentificationConfig()
+    assert IdentificationConfig.load(config_file("identification.yaml")) == IdentificationConfig(prbs_s=8.0)
     with pytest.raises(PumpConfigError, match="staircase.weights"):
         IdentificationConfig(weights=(1.0,) * 8)
     with pytest.raises(PumpConfigError, match="staircase.levels_duty"):

@@ -1,7 +1,8 @@
 """How well identification recovers a simulated rig whose truth is known: for benches and tests.
 
-`check_identification(rig)` runs `identify_rig` on a SimulatedRig (with the rig's own sensor
-as the known sensor, as a lab that reads its meter's setting would) and compares with the
+`check_identification(rig)` runs `identify_rig` on a SimulatedRig with the shipped programme
+(config/identification.yaml, PRBS included) and the rig's own sensor as the known sensor (as
+a lab that reads its meter's setting would) and compares with the
 rig's true plant: the structure (the right order is the true plant's number of poles and
 zeros), each parameter's error and its error in units of the fit's own standard error (a
 z-score: about N(0, 1) when the fit and its uncertainty are right), and the report's verdict.
@@ -88,7 +89,9 @@ def compare(result: IdentificationResult, plant: PumpModel) -> IdentificationChe
 def check_identification(
     rig: SimulatedRig, config: IdentificationConfig | None = None, sensor_known: bool = True
 ) -> IdentificationCheck:
-    """identify_rig on the rig (its own sensor known, unless sensor_known is False) against its truth."""
+    """identify_rig on the rig (its own sensor known, unless sensor_known is False) against its truth;
+    `config` defaults to the shipped file's programme."""
+    config = config or IdentificationConfig.load()
     try:
         result = identify_rig(rig, config, sensor=rig.config.sensor if sensor_known else None)
     except IdentificationError as exc:

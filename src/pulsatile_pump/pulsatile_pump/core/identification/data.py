@@ -17,7 +17,8 @@ from ..errors import PumpConfigError
 LEVEL = "level"
 LEAD_IN = "lead_in"
 STEP = "step"
-KINDS = (LEVEL, LEAD_IN, STEP)
+PRBS = "prbs"
+KINDS = (LEVEL, LEAD_IN, STEP, PRBS)
 
 
 @dataclass(frozen=True)
@@ -76,14 +77,14 @@ class ExperimentData:
         return [s for s in self.segments if s.kind == kind]
 
     def step_range(self) -> tuple[int, int]:
-        """Samples [start, stop) of the dynamic part: lead-in (from its settled point) and steps."""
+        """Samples [start, stop) of the dynamic part: lead-in (from its settled point), steps, PRBS."""
         lead = self.of_kind(LEAD_IN)
-        steps = self.of_kind(STEP)
+        steps = self.of_kind(STEP) + self.of_kind(PRBS)
         if not steps:
             raise PumpConfigError("segments", "no steps", "a programme with step segments")
         start = lead[0].settled if lead and lead[0].settled is not None else steps[0].start
         start = max(start - round(0.5 * self.sample_rate_hz), lead[0].start if lead else steps[0].start)
-        return start, steps[-1].stop
+        return start, max(s.stop for s in steps)
 
     # -- files ----------------------------------------------------------------------------
 

@@ -1,8 +1,14 @@
-"""The identification programme: a steady-state staircase, a lead-in, then steps.
+"""The identification programme: a steady-state staircase, a lead-in, steps, then a PRBS.
 
 Played against the simulated rig adaptively (each level held until it has settled, up to
 the hold limit), or as one table with fixed holds for the node graph's `play_once_table`
 (settling then checked in the recorded data). Step holds are fixed in both.
+
+The steps show the slow pole and the map's linearity; a resonance whose ringing after a step
+is small (a slow pole far below it filters the step, heavy damping ends the ringing in tens
+of ms, noise hides it) shows far better in a pseudo-random binary sequence between the
+largest step's two levels: a maximum-length sequence (9-bit LFSR, bits of `prbs_bit_s`)
+has a flat spectrum up to about 0.44 / bit, so every bit edge rings the resonance again.
 """
 
 from __future__ import annotations
@@ -12,10 +18,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import signal
 
 from ..rig import SimulatedRig
 from .config import IdentificationConfig
-from .data import LEAD_IN, LEVEL, STEP, ExperimentData, Segment
+from .data import LEAD_IN, LEVEL, PRBS, STEP, ExperimentData, Segment
 from .errors import IdentificationError, NotSettledError
 from .settling import settled_index
 
@@ -58,19 +65,32 @@ def step_sequence(config: IdentificationConfig) -> list[float]:
     return levels
 
 
+def prbs_duty(config: IdentificationConfig, rate_hz: float) -> np.ndarray:
+    """The PRBS section, one duty per sample: base +- the largest step amplitude (module docstring)."""
+    samples = round(config.prbs_s * rate_hz)
+    per_bit = max(1, round(config.prbs_bit_s * rate_hz))
+    bits = signal.max_len_seq(9)[0]
+    bits = np.tile(bits, -(-samples // (per_bit * bits.size)))
+    amplitude = max(config.step_amplitudes_duty)
+    return config.step_base_duty + amplitude * (2.0 * np.repeat(bits, per_bit)[:samples] - 1.0)
+
+
 def plan(config: IdentificationConfig, adaptive: bool = True) -> list[PlannedSegment]:
     """The programme's segments; level holds are the hold limit when adaptive, else fixed."""
     hold = config.max_hold_s if adaptive else config.table_hold_s
     segments = [PlannedSegment(LEVEL, d, hold) for d in config.levels_duty]
     segments.append(PlannedSegment(LEAD_IN, config.step_base_duty, hold))
     segments += [PlannedSegment(STEP, d, config.step_hold_s) for d in step_sequence(config)]
+    if config.prbs_s > 0.0:
+        segments.append(PlannedSegment(PRBS, config.step_base_duty, config.prbs_s))
     return segments
 
 
 def expected_duration_s(config: IdentificationConfig, level_hold_s: float | None = None) -> float:
     """Programme length (s) when every level settles after `level_hold_s` (default table hold)."""
     hold = config.table_hold_s if level_hold_s is None else level_hold_s
-    return (len(config.levels_duty) + 1) * hold + 4 * len(config.step_amplitudes_duty) * config.step_hold_s
+    steps = 4 * len(config.step_amplitudes_duty) * config.step_hold_s
+    return (len(config.levels_duty) + 1) * hold + steps + config.prbs_s
 
 
 def programme_table(config: IdentificationConfig, rate_hz: float) -> tuple[np.ndarray, list[Segment]]:
@@ -80,7 +100,7 @@ def programme_table(config: IdentificationConfig, rate_hz: float) -> tuple[np.nd
     start = 0
     for planned in plan(config, adaptive=False):
         n = round(planned.hold_s * rate_hz)
-        duty.append(np.full(n, planned.duty))
+        duty.append(prbs_duty(config, rate_hz) if planned.kind == PRBS else np.full(n, planned.duty))
         segments.append(Segment(planned.kind, planned.duty, start, start + n))
         start += n
     return np.concatenate(duty), segments
@@ -130,7 +150,7 @@ def run_on_rig(
     for k, entry in enumerate(planned):
         if progress is not None:
             remaining = sum(
-                settle_guess_s if p.kind != STEP else p.hold_s for p in planned[k:]
+                settle_guess_s if p.kind in (LEVEL, LEAD_IN) else p.hold_s for p in planned[k:]
             )
             label = f"{entry.kind} duty {entry.duty:.3f}"
             progress(Progress(k + 1, len(planned), label, start / rate, remaining))
@@ -138,6 +158,8 @@ def run_on_rig(
         level_flow: list[np.ndarray] = []
         if entry.kind == STEP:
             blocks = [rig.run(entry.duty, limit)]
+        elif entry.kind == PRBS:
+            blocks = [rig.run(prbs_duty(config, rate))]
         else:
             blocks = []
             settled_at: int | None = None
@@ -164,7 +186,7 @@ def run_on_rig(
             duties.append(block.duty_applied)
             flows.append(block.flow_lpm)
             truths.append(block.true_flow_lpm)
-        if entry.kind != STEP:
+        if entry.kind in (LEVEL, LEAD_IN):
             segment = locate_settling(np.concatenate(flows), segment, rate, config)
             if entry.kind == LEVEL:
                 held_levels.append(segment.samples / rate)
@@ -202,7 +224,8 @@ def segment_recording(
     """Split a recording (bag, graph) of the programme at its duty changes into segments.
 
     Idle samples (duty 0) before and after are dropped; then the first len(levels) constant runs
-    are the staircase, the next the lead-in, the rest steps.
+    are the staircase, the next the lead-in, the next 4 per step amplitude steps, and what follows
+    (the PRBS, when the programme has one) one PRBS segment.
     Samples must be uniform in time (one rate); duty is the applied duty at each flow sample.
     """
     t, duty, flow_lpm = trim_idle(np.asarray(t_s, dtype=float), np.asarray(duty, dtype=float), flow_lpm)
@@ -222,10 +245,15 @@ def segment_recording(
             f"({n_levels} levels, a lead-in and steps): is this an identification recording?"
         )
     segments: list[Segment] = []
+    n_steps = 4 * len(config.step_amplitudes_duty)
+    if config.prbs_s > 0.0 and len(runs) > n_levels + 1 + n_steps:
+        prbs_runs = runs[n_levels + 1 + n_steps:]
+        runs = [*runs[: n_levels + 1 + n_steps], (prbs_runs[0][0], prbs_runs[-1][1])]
     for i, (a, b) in enumerate(runs):
-        kind = LEVEL if i < n_levels else LEAD_IN if i == n_levels else STEP
+        dynamic = STEP if i <= n_levels + n_steps else PRBS
+        kind = LEVEL if i < n_levels else LEAD_IN if i == n_levels else dynamic
         segment = Segment(kind, float(np.median(duty[a:b])), a, b)
-        if kind != STEP:
+        if kind in (LEVEL, LEAD_IN):
             segment = locate_settling(flow_lpm, segment, rate, config)
         segments.append(segment)
     flow = np.asarray(flow_lpm, dtype=float)
