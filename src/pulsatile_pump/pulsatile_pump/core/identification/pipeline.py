@@ -102,6 +102,19 @@ def virtual_flow_weights(
     return 1.0 / (noise_lpm * dx_dq)
 
 
+def unbiased_virtual_flow(static: StaticFit, flow_lpm: np.ndarray, noise_lpm: float) -> np.ndarray:
+    """x = f^-1(Q) without the bias the inversion gives white Gaussian noise on Q.
+
+    x = (exp((Q - p4)/p1) - p3)/p2 and E[exp(e/p1)] = exp(sigma^2 / (2 p1^2)) for e ~ N(0, sigma^2),
+    so the plain inverse overstates x + p3/p2 by that factor (0.35 % at 0.05 l/min on the default
+    map): a DC-gain bias several standard errors large. Dividing it out makes E[x] exact.
+    """
+    nl = static.nonlinearity
+    correction = noise_lpm**2 / (2.0 * nl.p1_lpm**2)
+    exponent = (np.asarray(flow_lpm, dtype=float) - nl.p4_lpm) / nl.p1_lpm - correction
+    return (np.exp(exponent) - nl.p3) / nl.p2_per_count
+
+
 def fit_experiment(
     data: ExperimentData,
     config: IdentificationConfig | None = None,
@@ -131,7 +144,7 @@ def fit_experiment(
     window = slice(start, stop)
     u = data.u_counts[window]
     flow = data.flow_lpm[start + lag:stop + lag]
-    x = static.nonlinearity.virtual(flow)
+    x = unbiased_virtual_flow(static, flow, noise_lpm)
     w = virtual_flow_weights(static, flow, noise_lpm, rate)
     largest_step = max(
         abs(float(static.nonlinearity.flow(config.step_base_duty * data.input_full_scale_counts))
