@@ -49,7 +49,6 @@
         - 0.08
         - 0.16
         hold_s: 1.5
-        min_snr: 5.0
         prbs_s: 8.0
         prbs_bit_s: 0.02
       dynamics:

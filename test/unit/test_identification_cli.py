@@ -19,7 +19,7 @@ def test_sim_writes_model_data_report_and_figures(tmp_path, capsys):
     code = main(["--sim", "--seed", "3", "--output", str(out), "--folder", str(tmp_path / "run")])
     assert code == 0
     shown = capsys.readouterr()
-    assert "step 1/22" in shown.err and "step 22/22" in shown.err and "s left" in shown.err
+    assert "step 1/23" in shown.err and "step 23/23" in shown.err and "s left" in shown.err  # PRBS last
     assert "resonance_hz" in shown.out
     model = PumpModel.load(out)
     assert abs(np.sqrt(model.denominator[2]) / (2 * np.pi) - 6.326) < 0.06
@@ -142,3 +142,27 @@ def test_playback_watch_follows_duty_applied_or_else_the_flow_clock():
     later = t + 2.0
     silent.update([(t, t), (later, later)], [])
     assert silent.finished()
+
+
+def test_sim_takes_the_rigs_sensor_and_writes_it_beside_the_model(tmp_path, capsys):
+    from dataclasses import replace
+
+    from pulsatile_pump.core.paths import config_file
+    from pulsatile_pump.core.rig import SimulatedRig
+    from pulsatile_pump.core.sensor import SensorDynamics
+    from pulsatile_pump.core.yaml_io import read_ros_parameters
+
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    slow = replace(base.config, sensor_cutoff_hz=40.0, sensor_delay_s=0.008)
+    rig_file = SimulatedRig(base.plant, slow).save(tmp_path / "rig.yaml")
+    out = tmp_path / "model.yaml"
+    code = main(["--sim", "--rig", str(rig_file), "--output", str(out), "--folder", str(tmp_path / "run"),
+                 "--no-figures", "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    assert "filter 40 Hz order 2, delay 8 ms" in capsys.readouterr().out
+    assert SensorDynamics.from_parameters(read_ros_parameters(out)) == SensorDynamics(40.0, 2, 0.008)
+    pair = next(p for p in PumpModel.load(out).poles if p.imag > 0)
+    assert abs(pair) / (2 * np.pi) == pytest.approx(6.326, rel=0.01)  # the plant, not plant + sensor
+    assert main(["--sim", "--sensor-order", "9", "--output", str(tmp_path / "m.yaml")]) == 2
+    assert "sensor.order" in capsys.readouterr().err
+    assert not (tmp_path / "m.yaml").exists()

@@ -155,3 +155,40 @@ def test_idle_samples_around_a_recording_are_ignored():
     fitted = fit_from_data(block.t_s, block.duty_applied, block.flow_lpm, config)
     assert len(fitted.data.segments) == len(planned)
     assert fitted.data.segments[0].duty == pytest.approx(0.05, abs=0.5 / 255)
+
+
+def test_a_known_slow_sensor_is_taken_out_of_the_model(tmp_path):
+    """40 Hz filter and 8 ms delay: with the sensor known the plant comes out as on a 160 Hz,
+    no-delay rig (within the accuracy goals), and the model file carries the sensor beside it."""
+    from pulsatile_pump.core.identification.check import compare
+    from pulsatile_pump.core.sensor import SensorDynamics
+    from pulsatile_pump.core.yaml_io import read_ros_parameters
+
+    slow = SimulatedRig(default_rig().plant, replace(default_rig(seed=2).config, sensor_cutoff_hz=40.0,
+                                                     sensor_delay_s=0.008))
+    fitted = identify_rig(slow, sensor=slow.config.sensor)
+    check = compare(fitted, slow.plant)
+    assert check.right_order, check.verdict
+    for name, goal in (("slow_pole_rad_s", 3.0), ("resonance_hz", 1.0), ("damping", 15.0), ("dc_gain", 2.0)):
+        assert abs(check.errors_percent[name]) < goal, name
+    assert fitted.report["sensor"] == {"cutoff_hz": 40.0, "order": 2, "delay_s": 0.008}
+    path = fitted.save_model(tmp_path / "model.yaml", "test")
+    model = PumpModel.load(path)  # sensor.* beside model.* do not disturb the model
+    np.testing.assert_allclose(model.denominator, fitted.model.denominator)
+    assert SensorDynamics.from_parameters(read_ros_parameters(path)) == slow.config.sensor
+
+
+def test_the_report_gives_standard_errors_and_the_verdict(result):
+    from pulsatile_pump.core.identification.check import IdentificationCheck, compare, right_order_share
+
+    selection = result.report["order_selection"]
+    assert selection["verdict"].startswith("3 poles, 0 zeros")
+    assert selection["residual_correlation_time"] >= 1.0
+    assert {row["structure"] for row in selection["candidates"]} >= {"1 poles, 0 zeros", "3 poles, 0 zeros"}
+    check = compare(result, default_rig().plant)
+    assert check.right_order
+    assert all(check.std_errors[name] > 0 for name in PLANT)
+    refused = IdentificationCheck("failed", False, check.truth, error="refused")
+    assert right_order_share([check, refused]) == 0.5
+    no_sensor = result.sensor_parameters()  # none known: nothing to take out of the model
+    assert no_sensor["sensor.order"] == 0 and no_sensor["sensor.delay_s"] == 0.0

@@ -35,7 +35,6 @@ _PARAMETER_NAMES = {
     "steps.base_duty": "step_base_duty",
     "steps.amplitudes_duty": "step_amplitudes_duty",
     "steps.hold_s": "step_hold_s",
-    "steps.min_snr": "min_step_snr",
     "steps.prbs_s": "prbs_s",
     "steps.prbs_bit_s": "prbs_bit_s",
     "staircase.max_rms_residual_lpm": "max_static_rms_lpm",
@@ -64,7 +63,6 @@ class IdentificationConfig:
     step_base_duty: float = 0.30
     step_amplitudes_duty: tuple[float, ...] = (0.04, 0.08, 0.16)
     step_hold_s: float = 1.5
-    min_step_snr: float = 5.0
     prbs_s: float = 0.0  # the shipped config/identification.yaml adds 8 s (docs/identification.md)
     prbs_bit_s: float = 0.02
     max_static_rms_lpm: float = 0.02
@@ -111,7 +109,6 @@ class IdentificationConfig:
             require_range(f"steps.amplitudes_duty[{i}]", amplitude, 0.0, high, low_open=True, high_open=True)
         require_range("steps.base_duty", self.step_base_duty, 0.0, 1.0, low_open=True, high_open=True)
         require_range("steps.hold_s", self.step_hold_s, 0.1, 60.0)
-        require_range("steps.min_snr", self.min_step_snr, 0.0, 1e6)
         require_range("steps.prbs_s", self.prbs_s, 0.0, 600.0)
         require_range("steps.prbs_bit_s", self.prbs_bit_s, 0.002, 1.0)
         require_range("staircase.max_rms_residual_lpm", self.max_static_rms_lpm, 0.0, 1.0, low_open=True)

@@ -27,7 +27,6 @@ from ..sensor import SensorDynamics
 from .config import IdentificationConfig
 from .data import LEVEL, ExperimentData
 from .dynamic_fit import DynamicFit, check_fit
-from .errors import InsufficientExcitationError
 from .frequency import FrequencyFit, frequency_fit
 from .order_selection import OrderSelection, select_order
 from .programme import ProgressCallback, run_on_rig, segment_recording
@@ -146,17 +145,6 @@ def fit_experiment(
     flow = data.flow_lpm[start + lag:stop + lag]
     x = unbiased_virtual_flow(static, flow, noise_lpm)
     w = virtual_flow_weights(static, flow, noise_lpm, rate)
-    largest_step = max(
-        abs(float(static.nonlinearity.flow(config.step_base_duty * data.input_full_scale_counts))
-            - float(static.nonlinearity.flow((config.step_base_duty + s * a) * data.input_full_scale_counts)))
-        for a in config.step_amplitudes_duty for s in (1, -1)
-    )
-    if largest_step < config.min_step_snr * noise_lpm:
-        raise InsufficientExcitationError(
-            f"steps too small for the noise: the largest step changes the flow by {largest_step:.4f} l/min, "
-            f"less than steps.min_snr = {config.min_step_snr} x the sensor noise {noise_lpm:.4f} l/min. "
-            f"Raise steps.amplitudes_duty."
-        )
     selection = select_order(
         u, x, w, rate, config.candidates, config.order_criterion, config.order_strong_evidence,
         config.max_evaluations, sensor_filter(sensor, rate),
