@@ -91,3 +91,44 @@ def test_graph_through_flow_sensor_equals_core(ros_env, rclpy_context, tmp_path)
 
     times = _flow_times_rosbags(tmp_path / "bag")  # the recorder has flow_sensor's samples too
     np.testing.assert_allclose(times[: PERIODS * 1000], np.arange(PERIODS * 1000) / 1000.0, atol=1e-9)
+
+
+def test_filter_setting_other_than_the_transonics_is_refused_with_the_allowed_values(ros_processes):
+    proc = ros_processes.start("flow_sensor", ["-p", "source:=sim", "-p", "sensor.cutoff_hz:=50.0"])
+    assert proc.wait(60) != 0
+    log = ros_processes.log("flow_sensor")
+    assert "sensor.cutoff_hz" in log and "10, 40, 100, 160" in log, log
+    assert "Traceback" not in log, log
+
+
+def test_simulated_meter_applies_its_filter_and_delay_and_reports_them(ros_processes, probe):
+    import json
+
+    from pulsatile_pump.core.sensor import SensorDynamics, SensorLine
+    from std_msgs.msg import Float64MultiArray, String
+
+    from pulsatile_pump import ros_interface as ri
+
+    ros_processes.start("flow_sensor", ["-p", "source:=sim", "-p", "sensor.simulate:=true",
+                                        "-p", "sensor.cutoff_hz:=40.0", "-p", "sensor.delay_s:=0.003"])
+    statuses: list = []
+    flows: list = []
+    probe.node.create_subscription(String, ri.STATUS, statuses.append, ri.EVENT_QOS)
+    probe.node.create_subscription(Float64MultiArray, ri.FLOW, flows.append, ri.STREAM_QOS)
+    analog = probe.node.create_publisher(Float64MultiArray, "sim/analog", ri.STREAM_QOS)
+    assert probe.spin_until(lambda: analog.get_subscription_count() > 0 and statuses, 30.0)
+    status = json.loads(statuses[-1].data)
+    assert status["sensor"] == {"cutoff_hz": 40.0, "order": 2, "delay_s": 0.003, "simulated": True}
+    n = 100
+    t = np.arange(n) / 1000.0
+    volts = np.where(np.arange(n) >= 20, 1.0, 0.0)  # a step of 1 l/min (scale 1 l/min per V)
+    block = Float64MultiArray()
+    block.layout.dim = ri.pack_samples(t, volts).layout.dim
+    block.layout.dim[0].size = 3
+    block.data = [*t, *volts, *np.zeros(n)]
+    analog.publish(block)
+    assert probe.spin_until(lambda: flows, 10.0)
+    _, q = ri.unpack_samples(flows[-1])
+    expected = SensorLine(SensorDynamics(40.0, 2, 0.003), 1000.0, 0.0).run(volts)
+    np.testing.assert_allclose(q * ri.LPM_PER_M3S, expected, atol=1e-12)
+    assert np.all(q[:23] == 0.0) and q[23] > 0.0  # 3 samples late, then the filter's rise

@@ -61,12 +61,14 @@ def test_identify_through_sim_pump(tmp_path):
         out = tmp_path / "model.yaml"
         run = subprocess.run(
             [sys.executable, "-m", "pulsatile_pump.cli.identify", "--output", str(out),
-             "--folder", str(tmp_path / "run"), "--timeout-s", "60", "--no-figures"],
+             "--folder", str(tmp_path / "run"), "--timeout-s", "60", "--no-figures",
+             "--sensor-from", str(REPO / "config" / "sim_rig.yaml")],  # the meter sim_pump simulates
             env=env, capture_output=True, text=True, timeout=200,
         )
         assert run.returncode == 0, run.stdout + run.stderr
-        assert "step 22/22" in run.stderr  # progress was shown
+        assert "step 23/23" in run.stderr  # progress was shown
         model = PumpModel.load(out)
+        assert "cutoff_hz: 160.0" in out.read_text()  # the sensor taken out, beside the model
         pair = next(p for p in model.poles if p.imag > 0)
         assert abs(pair) / (2 * np.pi) == pytest.approx(np.sqrt(1580.0) / (2 * np.pi), rel=0.01)
         slow = min(-p.real for p in model.poles if abs(p.imag) < 1e-9)
