@@ -35,13 +35,14 @@ _PARAMETER_NAMES = {
     "steps.base_duty": "step_base_duty",
     "steps.amplitudes_duty": "step_amplitudes_duty",
     "steps.hold_s": "step_hold_s",
-    "steps.min_snr": "min_step_snr",
+    "steps.prbs_s": "prbs_s",
+    "steps.prbs_bit_s": "prbs_bit_s",
     "staircase.max_rms_residual_lpm": "max_static_rms_lpm",
     "dynamics.max_relative_std": "max_relative_std",
     "dynamics.candidate_poles": "candidate_poles",
     "dynamics.candidate_zeros": "candidate_zeros",
     "dynamics.criterion": "order_criterion",
-    "dynamics.relative_tolerance": "order_relative_tolerance",
+    "dynamics.strong_evidence": "order_strong_evidence",
     "dynamics.max_evaluations": "max_evaluations",
 }
 
@@ -62,13 +63,14 @@ class IdentificationConfig:
     step_base_duty: float = 0.30
     step_amplitudes_duty: tuple[float, ...] = (0.04, 0.08, 0.16)
     step_hold_s: float = 1.5
-    min_step_snr: float = 5.0
+    prbs_s: float = 0.0  # the shipped config/identification.yaml adds 8 s (docs/identification.md)
+    prbs_bit_s: float = 0.02
     max_static_rms_lpm: float = 0.02
     max_relative_std: float = 0.25
     candidate_poles: tuple[int, ...] = (1, 2, 3, 3, 4)
     candidate_zeros: tuple[int, ...] = (0, 0, 0, 1, 0)
     order_criterion: str = "bic"
-    order_relative_tolerance: float = 0.01
+    order_strong_evidence: float = 6.0
     max_evaluations: int = 200
 
     def __post_init__(self) -> None:
@@ -107,7 +109,8 @@ class IdentificationConfig:
             require_range(f"steps.amplitudes_duty[{i}]", amplitude, 0.0, high, low_open=True, high_open=True)
         require_range("steps.base_duty", self.step_base_duty, 0.0, 1.0, low_open=True, high_open=True)
         require_range("steps.hold_s", self.step_hold_s, 0.1, 60.0)
-        require_range("steps.min_snr", self.min_step_snr, 0.0, 1e6)
+        require_range("steps.prbs_s", self.prbs_s, 0.0, 600.0)
+        require_range("steps.prbs_bit_s", self.prbs_bit_s, 0.002, 1.0)
         require_range("staircase.max_rms_residual_lpm", self.max_static_rms_lpm, 0.0, 1.0, low_open=True)
         require_range("dynamics.max_relative_std", self.max_relative_std, 0.0, 10.0, low_open=True)
         poles = tuple(int(v) for v in self.candidate_poles)
@@ -125,7 +128,7 @@ class IdentificationConfig:
                 raise PumpConfigError(f"dynamics.candidate_zeros[{i}]", n_zeros, f"0..{n_poles - 1} (proper)")
         if self.order_criterion not in ORDER_CRITERIA:
             raise PumpConfigError("dynamics.criterion", self.order_criterion, f"one of {ORDER_CRITERIA}")
-        require_range("dynamics.relative_tolerance", self.order_relative_tolerance, 0.0, 1.0)
+        require_range("dynamics.strong_evidence", self.order_strong_evidence, 0.0, 100.0)
         if int(self.max_evaluations) < 10:
             raise PumpConfigError("dynamics.max_evaluations", self.max_evaluations, "an integer >= 10")
 
