@@ -21,8 +21,19 @@
  *   T <cycle>                                   simulated time marker, every ~4 ms
  *   STOP <cycle> <reason>
  *
+ * Twin stream (--pwm-stream FILE, for the digital twin in pulsatile_pump.twin): one line per
+ * event, time in the same cycles, flushed at each line so a reader follows the simulated time:
+ *   W <start> <cycles> <high> <dir>             one PWM period of the SSR pin (pin 11) that began
+ *                                               at <start> and lasted <cycles>: <high> cycles of it
+ *                                               the pin was high (the pin's actual duty, whatever
+ *                                               happened inside the period), DIR (pin 12) at its end
+ *   S <cycle> <level>                           the sync pin (13) changed
+ *   I <cycle>                                   no PWM period ended for 1 ms (timer stopped, reset):
+ *                                               the pin was low up to <cycle>
+ *   R <cycle>                                   the MCU was reset
+ *
  * Usage: pp_harness --elf FILE --pty-link PATH [--log FILE] [--eeprom FILE] [--speed X]
- *                   [--max-seconds S]
+ *                   [--max-seconds S] [--pwm-stream FILE]
  *   --speed 1 (default) keeps simulated time at most as fast as the wall clock, so a host
  *   heartbeat behaves as on the bench; 0 runs as fast as possible.
  * Signals: SIGTERM/SIGINT stop (EEPROM saved), SIGUSR1 resets the MCU (like DTR on USB open),
@@ -86,6 +97,14 @@ static int logged_conn = -2, logged_level = -2;
 static uint8_t last_portb = 0xFF;
 static uint16_t last_ocr_written;
 
+// Twin stream: the SSR pin's high time per PWM period. A segment is a stretch of one pin state
+// (PWM connected with the period's OCR, or a fixed level); its high cycles are added up.
+static FILE *streamf;
+static uint64_t period_start_cycle, segment_start_cycle, stream_last_cycle;
+static uint64_t period_high_cycles;
+static int segment_conn, segment_level;
+static uint16_t segment_ocr, segment_top;
+
 static uint8_t ee_snapshot[EE_SIZE];
 static const char *ee_path;
 
@@ -107,6 +126,41 @@ static void log_out(void) {
   logged_level = eff_level;
 }
 
+// High cycles of the current segment up to `end`: while connected, fast PWM holds the pin high
+// from BOTTOM for OCR + 1 counts (all of it at OCR >= TOP); otherwise the pin's level.
+static void close_segment(uint64_t end) {
+  if (end <= segment_start_cycle) return;
+  if (segment_conn == 1) {
+    uint64_t on = segment_ocr >= segment_top ? (uint64_t)segment_top + 1 : (uint64_t)segment_ocr + 1;
+    uint64_t on_end = period_start_cycle + on;
+    uint64_t hi_end = on_end < end ? on_end : end;
+    if (hi_end > segment_start_cycle) period_high_cycles += hi_end - segment_start_cycle;
+  } else if (segment_level == 1) {
+    period_high_cycles += end - segment_start_cycle;
+  }
+  segment_start_cycle = end;
+}
+
+static void stream_period_end(uint64_t now) {
+  if (!streamf) return;
+  close_segment(now);
+  if (now > period_start_cycle) {
+    int dir = (avr->data[REG_PORTB] >> BIT_DIR) & 1;
+    fprintf(streamf, "W %llu %llu %llu %d\n", (unsigned long long)period_start_cycle,
+            (unsigned long long)(now - period_start_cycle), (unsigned long long)period_high_cycles, dir);
+    fflush(streamf);
+  }
+  period_start_cycle = segment_start_cycle = stream_last_cycle = now;
+  period_high_cycles = 0;
+}
+
+static void stream_segment_state(void) {
+  segment_conn = eff_conn;
+  segment_level = eff_level;
+  segment_ocr = eff_ocr;
+  segment_top = eff_top;
+}
+
 static void sample_pin_state(void) {
   uint8_t ddrb = avr->data[REG_DDRB], portb = avr->data[REG_PORTB];
   int driven = (ddrb >> BIT_PWM) & 1;
@@ -119,9 +173,12 @@ static void on_tov1(struct avr_irq_t *irq, uint32_t value, void *param) {
   (void)irq;
   (void)param;
   if (!value) return;
+  uint64_t now = now_cycle();
+  if (streamf) stream_period_end(now);
   eff_ocr = reg16(REG_OCR1AL);
   eff_top = reg16(REG_ICR1L);
   sample_pin_state();
+  stream_segment_state();
   log_out();
 }
 
@@ -241,6 +298,11 @@ static void on_reset(avr_t *a) {
   if (running) {
     uint64_t cyc = now_cycle();
     fprintf(logf, "RESET %llu %s\n", (unsigned long long)cyc, external_reset ? "external" : "watchdog");
+    if (streamf) {
+      stream_period_end(cyc);
+      fprintf(streamf, "R %llu\n", (unsigned long long)cyc);
+      fflush(streamf);
+    }
     external_reset = 0;
   }
   if (core_reset) core_reset(a);
@@ -253,11 +315,11 @@ static void usage(void) {
 }
 
 int main(int argc, char **argv) {
-  const char *elf = NULL, *link_path = NULL, *log_path = NULL;
+  const char *elf = NULL, *link_path = NULL, *log_path = NULL, *stream_path = NULL;
   double speed = 1.0, max_seconds = 0.0;
   static struct option opts[] = {{"elf", 1, 0, 'e'},   {"pty-link", 1, 0, 'p'},    {"log", 1, 0, 'l'},
                                  {"eeprom", 1, 0, 'E'}, {"speed", 1, 0, 's'},      {"max-seconds", 1, 0, 'm'},
-                                 {0, 0, 0, 0}};
+                                 {"pwm-stream", 1, 0, 'w'}, {0, 0, 0, 0}};
   int c;
   while ((c = getopt_long(argc, argv, "", opts, NULL)) != -1) {
     switch (c) {
@@ -267,6 +329,7 @@ int main(int argc, char **argv) {
       case 'E': ee_path = optarg; break;
       case 's': speed = atof(optarg); break;
       case 'm': max_seconds = atof(optarg); break;
+      case 'w': stream_path = optarg; break;
       default: usage();
     }
   }
@@ -277,6 +340,13 @@ int main(int argc, char **argv) {
   if (!logf) {
     perror("log");
     return 1;
+  }
+  if (stream_path) {
+    streamf = fopen(stream_path, "w");
+    if (!streamf) {
+      perror("pwm-stream");
+      return 1;
+    }
   }
 
   elf_firmware_t fw;
@@ -356,7 +426,13 @@ int main(int argc, char **argv) {
     if (portb != last_portb || (n & 15) == 0) {
       uint8_t changed = portb ^ last_portb;
       uint64_t cyc = now_cycle();
-      if (changed & (1 << BIT_SYNC)) fprintf(logf, "PIN %llu SYNC %d\n", (unsigned long long)cyc, (portb >> BIT_SYNC) & 1);
+      if (changed & (1 << BIT_SYNC)) {
+        fprintf(logf, "PIN %llu SYNC %d\n", (unsigned long long)cyc, (portb >> BIT_SYNC) & 1);
+        if (streamf) {
+          fprintf(streamf, "S %llu %d\n", (unsigned long long)cyc, (portb >> BIT_SYNC) & 1);
+          fflush(streamf);
+        }
+      }
       if (changed & (1 << BIT_DIR)) fprintf(logf, "PIN %llu DIR %d\n", (unsigned long long)cyc, (portb >> BIT_DIR) & 1);
       last_portb = portb;
       uint16_t ocr = reg16(REG_OCR1AL);
@@ -366,7 +442,13 @@ int main(int argc, char **argv) {
       }
       int conn = eff_conn, level = eff_level;
       sample_pin_state();
-      if (conn != eff_conn || level != eff_level) log_out();  // disconnect / pin level: at once
+      if (conn != eff_conn || level != eff_level) {  // disconnect / pin level: at once
+        if (streamf) {
+          close_segment(cyc);
+          stream_segment_state();
+        }
+        log_out();
+      }
     }
     if (state == cpu_Done || state == cpu_Crashed) {
       fprintf(logf, "CRASH %llu state=%d\n", (unsigned long long)now_cycle(), state);
@@ -387,6 +469,15 @@ int main(int argc, char **argv) {
         fprintf(logf, "DUMP %llu rx_pending=%zu tx_pending=%zu xon=%d next_feed=%llu pc=0x%x\n",
                 (unsigned long long)cyc, rx_tail - rx_head, tx_len, xon, (unsigned long long)next_feed_cycle,
                 (unsigned)avr->pc);
+      }
+      if (streamf && cyc - stream_last_cycle >= F_CPU / 1000) {  // no PWM period: timer stopped
+        close_segment(cyc);
+        if (period_high_cycles == 0 && cyc - period_start_cycle >= F_CPU / 1000) {
+          fprintf(streamf, "I %llu\n", (unsigned long long)cyc);
+          fflush(streamf);
+          period_start_cycle = segment_start_cycle = cyc;
+        }
+        stream_last_cycle = cyc;
       }
       if (max_cycles && cyc >= max_cycles) {
         why = "max-seconds";

@@ -111,12 +111,14 @@ class SimHarness:
     """One pp_harness process: the real ELF in simavr with UART0 on a pty at `link`."""
 
     def __init__(self, workdir: Path, elf: Path = ELF_1Q, eeprom: Path | None = None,
-                 link: Path | None = None, speed: float = 1.0) -> None:
+                 link: Path | None = None, speed: float = 1.0, pwm_stream_fd: int | None = None) -> None:
         self.workdir = Path(workdir)
         self.elf = Path(elf)
         self.eeprom = eeprom if eeprom is not None else self.workdir / "eeprom.bin"
         self.link = link if link is not None else self.workdir / "tty"
         self.speed = speed
+        self.pwm_stream_fd = pwm_stream_fd
+        """Write end of a pipe for the twin's pin stream (--pwm-stream), or None."""
         self.proc: subprocess.Popen | None = None
         self._drainer: threading.Thread | None = None
         self.runs = 0
@@ -127,7 +129,12 @@ class SimHarness:
         self.log_path = self.workdir / f"harness-{self.runs}.log"
         cmd = [str(HARNESS), "--elf", str(self.elf), "--pty-link", str(self.link),
                "--log", str(self.log_path), "--eeprom", str(self.eeprom), "--speed", str(self.speed)]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        fds: tuple[int, ...] = ()
+        if self.pwm_stream_fd is not None:
+            cmd += ["--pwm-stream", f"/dev/fd/{self.pwm_stream_fd}"]
+            fds = (self.pwm_stream_fd,)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                     pass_fds=fds)
         seen = []
         for line in self.proc.stdout:  # simavr prints "Loaded ..." lines first
             seen.append(line)

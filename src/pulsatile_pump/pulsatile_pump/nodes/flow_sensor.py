@@ -40,10 +40,11 @@ SPECS = [
     ParamSpec(
         "source",
         "daq",
-        "daq (NI-DAQmx) or sim (sim_pump's analog output)",
-        choices=("daq", "sim"),
+        "daq (NI-DAQmx), sim (sim_pump's analog output) or twin (the twin's DAQ, docs/twin.md)",
+        choices=("daq", "sim", "twin"),
         read_only=True,
     ),
+    ParamSpec("twin_socket", "", "source twin: the twin's DAQ socket (<workdir>/daq.sock)", read_only=True),
     ParamSpec("device_channel", "Dev1/ai0", "DAQ analog input of the Transonic flow output", read_only=True),
     ParamSpec(
         "sync_channel",
@@ -212,6 +213,16 @@ class FlowSensor(LifecycleNode):
         if values["source"] == "sim":
             self.source = SimSource(self, values)
             return TransitionCallbackReturn.SUCCESS
+        if values["source"] == "twin":
+            from ..twin.daq_source import TwinDaqSource
+
+            try:
+                self.source = TwinDaqSource(values)
+            except OSError as exc:
+                self.last_error = f"twin DAQ at {values['twin_socket']!r}: {exc} (start the twin first)"
+                self.get_logger().error(self.last_error)
+                return TransitionCallbackReturn.FAILURE
+            return TransitionCallbackReturn.SUCCESS
         try:
             import nidaqmx.errors
         except ImportError:
@@ -276,6 +287,7 @@ class FlowSensor(LifecycleNode):
                 if block is None:
                     continue
                 volts, sync = block
+                self.samples = getattr(self.source, "first_sample", self.samples)  # after an overrun
                 times = (self.samples + np.arange(volts.size)) / rate  # the DAQ sample clock
                 flow_lpm = volts_to_lpm(volts, self.params["scale_lpm_per_volt"], self.params["offset_lpm"])
                 if sync is not None:
