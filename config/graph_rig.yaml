@@ -9,10 +9,12 @@
     block_size: 50
     scale_lpm_per_volt: 1.0   # calibrate: Transonic TS410 analog output, l/min per volt
     offset_lpm: 0.0
-    # Wire the Arduino's sync pin (13) to a second DAQ input and name it here (e.g. Dev1/ai1):
-    # periods are then cut on the DAQ clock, the clock the flow samples carry, and the bridge's
-    # firmware-clock events must be switched off (arduino_bridge.publish_period_start: false).
-    sync_channel: ""
+    # One clock of periods per rig: wire the Arduino's sync pin (13) to a second DAQ input
+    # (here Dev1/ai1): periods are cut on the DAQ clock, the clock the flow samples carry, and the
+    # bridge's firmware-clock events stay off (arduino_bridge.publish_period_start: false).
+    # Measured in the twin (docs/twin.md): cut on the firmware's clock instead, every period is
+    # off by the offset between the two clocks' origins (30-40 % error); run_graph refuses it.
+    sync_channel: Dev1/ai1
 /**/trajectory_generator:
   ros__parameters:
     table_rate_hz: 1000.0
@@ -40,4 +42,4 @@
     duty_min: 0.0
     duty_max: 1.0              # lower it to what the phantom can take (the firmware enforces it)
     heartbeat_timeout_s: 0.5
-    publish_period_start: true  # false once flow_sensor.sync_channel is wired (see above)
+    publish_period_start: false  # periods come from flow_sensor's sync channel (see above)

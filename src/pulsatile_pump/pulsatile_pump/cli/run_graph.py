@@ -7,6 +7,7 @@ then the controllers, then the recorder, so the bag is closed and readable.
 
     run_graph --periods 20                 simulated rig, lockstep, faster than real time
     run_graph --rig --namespace pump1      the real rig (arduino_bridge + flow_sensor)
+    run_graph --twin --controller ilc      the rig's graph against its digital twin (docs/twin.md)
 
 `Graph` is the same thing as a library (tests, bench, demo).
 """
@@ -62,10 +63,41 @@ class GraphOptions:
     log_dir: str = ""
     sim_sensor: bool = False
     """Simulated rig only: flow through flow_sensor (source sim) from sim_pump's analog output."""
+    twin: bool = False
+    """The rig's graph (sim False) against the digital twin: the firmware ELF in simavr, the
+    simulated plant and DAQ (twin.server); only the port and the DAQ source differ from --rig."""
+    twin_config: str = ""
+    twin_args: list[str] = field(default_factory=list)
+    """Extra twin.server arguments (e.g. --firmware-clock-error-ppm 5000)."""
     remaps: dict[str, list[str]] = field(default_factory=dict)
     """Extra topic remaps per node, e.g. {"sim_pump": ["flow:=flow_in"]} (fault injection)."""
     node_parameters: dict[str, dict[str, Any]] = field(default_factory=dict)
     """Extra -p name:=value per node, e.g. {"sim_pump": {"rig.noise_rms_lpm": 0.0}}."""
+
+
+def period_clock_problem(graph_file: str | Path) -> str:
+    """Why a rig's parameter file cuts periods on the wrong clock ("" when it is right).
+
+    The flow samples carry the DAQ's clock (sample k at k / rate from the task's start); the
+    firmware's period events carry the Arduino's (micros since boot). The two never share an
+    origin and differ in rate by up to 0.5 % (the Mega's resonator), so periods must be cut on
+    the DAQ clock, from the sync pin on a DAQ input: one clock of periods per rig.
+    """
+    from ..core.yaml_io import read_ros_parameters
+
+    sensor = read_ros_parameters(graph_file, "flow_sensor")
+    bridge = read_ros_parameters(graph_file, "arduino_bridge")
+    sync = str(sensor.get("sync_channel", ""))
+    firmware_starts = bool(bridge.get("publish_period_start", True))
+    if sync and firmware_starts:
+        return (f"{graph_file}: flow_sensor.sync_channel = {sync!r} and arduino_bridge.publish_period_start "
+                "= true: two clocks announce periods; set publish_period_start: false")
+    if not sync:
+        return (f"{graph_file}: flow_sensor.sync_channel is empty: periods would be cut on the firmware's "
+                "clock while the flow carries the DAQ's (no common origin, up to 0.5 % rate apart); wire "
+                "the sync pin 13 to a DAQ input, name it in sync_channel, set "
+                "arduino_bridge.publish_period_start: false")
+    return ""
 
 
 class Graph:
@@ -83,6 +115,8 @@ class Graph:
         self.waveform_file = o.waveform_file or str(config_file("waveforms", "fistula_paper.yaml"))
         self.bag_path = Path(o.bag_path) if o.bag_path else bags_dir() / default_bag_name()
         self.log_dir = Path(o.log_dir) if o.log_dir else self.bag_path.with_name(self.bag_path.name + "_logs")
+        self.twin_dir = self.log_dir / "twin"
+        self.twin: subprocess.Popen | None = None
         self.processes: dict[str, subprocess.Popen] = {}
         self.exit_codes: dict[str, int] = {}
         self.final_status: dict[str, dict[str, Any]] = {}
@@ -122,6 +156,10 @@ class Graph:
                 params.update(publish_flow=False, analog_output=True)
             if o.seed is not None:
                 params["rig.seed"] = int(o.seed)
+        if o.twin and node == "arduino_bridge":
+            params["port"] = str(self.twin_dir / "tty")
+        if o.twin and node == "flow_sensor":
+            params.update(source="twin", twin_socket=str(self.twin_dir / "daq.sock"))
         if node == "bag_recorder":
             params["bag_path"] = str(self.bag_path)
             run_files = [self.model_file, self.waveform_file, self.graph_file] + (
@@ -168,6 +206,8 @@ class Graph:
         times faster than real time: the sensor's flow must reach the recorder from the start).
         """
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self.options.twin:
+            self.start_twin()
         rig_nodes = ("flow_sensor", "arduino_bridge", "sim_pump")  # the sensor before the pump
         for node in [n for n in self.node_names() if n not in rig_nodes]:
             self._start_node(node)
@@ -178,6 +218,22 @@ class Graph:
                 before_pump()
             self._start_node(node)
 
+    def start_twin(self, timeout_s: float = 30.0) -> None:
+        """The twin process first: the firmware's pty and the DAQ's socket must exist."""
+        cmd = [sys.executable, "-m", "pulsatile_pump.twin.server", "--workdir", str(self.twin_dir)]
+        if self.options.twin_config:
+            cmd += ["--config", self.options.twin_config]
+        cmd += list(self.options.twin_args)
+        log = (self.log_dir / "twin.log").open("wb")
+        self.twin = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+        log.close()
+        deadline = time.monotonic() + timeout_s
+        while not (self.twin_dir / "daq.sock").exists():
+            if self.twin.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the twin did not start: {self.log('twin')[-2000:]}")
+            time.sleep(0.05)
+
     def _start_node(self, node: str) -> None:
         log = (self.log_dir / f"{node}.log").open("wb")
         self.processes[node] = subprocess.Popen(
@@ -186,8 +242,11 @@ class Graph:
         log.close()
 
     def failed(self) -> dict[str, int]:
-        """Nodes that ended by themselves (name -> exit code)."""
-        return {n: p.returncode for n, p in self.processes.items() if p.poll() is not None}
+        """Nodes (and the twin) that ended by themselves (name -> exit code)."""
+        ended = {n: p.returncode for n, p in self.processes.items() if p.poll() is not None}
+        if self.twin is not None and self.twin.poll() is not None:
+            ended["twin"] = self.twin.returncode
+        return ended
 
     def stop(self, timeout_s: float = 15.0) -> dict[str, int]:
         """SIGTERM each node in STOP_ORDER, wait for it; SIGKILL only what does not end.
@@ -207,6 +266,15 @@ class Graph:
                     process.kill()
                     process.wait()
             self.exit_codes[node] = process.returncode
+        if self.twin is not None:  # the rig's world last: it kept running while the nodes stopped
+            if self.twin.poll() is None:
+                self.twin.send_signal(signal.SIGTERM)
+                try:
+                    self.twin.wait(timeout_s)
+                except subprocess.TimeoutExpired:
+                    self.twin.kill()
+                    self.twin.wait()
+            self.exit_codes["twin"] = self.twin.returncode
         return self.exit_codes
 
     def log(self, node: str) -> str:
@@ -399,6 +467,9 @@ def build_parser() -> argparse.ArgumentParser:
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--sim", action="store_true", default=True, help="simulated pump (default)")
     which.add_argument("--rig", action="store_true", help="real rig: arduino_bridge + flow_sensor")
+    which.add_argument("--twin", action="store_true",
+                       help="the rig's graph against its digital twin (firmware in simavr, simulated DAQ)")
+    parser.add_argument("--twin-config", default="", help="twin settings (default config/twin.yaml)")
     parser.add_argument("--namespace", default="", help="run the rig under this namespace (e.g. pump1)")
     parser.add_argument(
         "--periods", type=int, default=20, help="periods to run, 0 = until Ctrl-C (default 20)"
@@ -433,7 +504,9 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --periods must be >= 0", file=sys.stderr)
         return 2
     options = GraphOptions(
-        sim=not args.rig,
+        sim=not (args.rig or args.twin),
+        twin=args.twin,
+        twin_config=args.twin_config,
         namespace=args.namespace,
         periods=args.periods,
         mode=args.mode,
@@ -448,6 +521,13 @@ def main(argv: list[str] | None = None) -> int:
         sim_sensor=args.sim_sensor,
         log_dir=args.log_dir,
     )
+    if not options.sim:
+        from ..core.paths import config_file
+
+        problem = period_clock_problem(options.graph_file or config_file("graph_rig.yaml"))
+        if problem:
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
     rows, graph = run(options, args.timeout)
     return 0 if rows and not any(c not in CLEAN_EXIT for c in graph.exit_codes.values()) else 1
 

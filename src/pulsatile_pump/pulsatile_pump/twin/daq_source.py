@@ -9,6 +9,7 @@ first sample: after an overrun it jumps, so the timestamps stay on the DAQ clock
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 from typing import Any
@@ -69,10 +70,8 @@ class TwinDaqSource:
         return data[:n].copy(), (data[n:].copy() if self.with_sync else None)
 
     def stop(self) -> None:
-        try:
+        with contextlib.suppress(OSError):
             self.sock.sendall(b"STOP\n")
-        except OSError:
-            pass
 
     def close(self) -> None:
         self.sock.close()

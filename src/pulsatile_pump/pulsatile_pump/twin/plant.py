@@ -25,9 +25,9 @@ class TwinPlant:
     """Flow before and after the sensor at the start of every cell of firmware time."""
 
     def __init__(self, plant: PumpModel, rig: RigConfig, firmware_clock_ratio: float = 1.0):
-        unquantised = replace(plant.actuator, resolution_bits=16, duty_min=-1.0 if plant.actuator.quadrants == 4
-                              else 0.0, duty_max=1.0)
-        cell_rate_hz = F_CPU_HZ / CELL_CYCLES / firmware_clock_ratio
+        floor = -1.0 if plant.actuator.quadrants == 4 else 0.0
+        unquantised = replace(plant.actuator, resolution_bits=16, duty_min=floor, duty_max=1.0)
+        cell_rate_hz = F_CPU_HZ / CELL_CYCLES * firmware_clock_ratio  # cells per DAQ (physical) second
         config = replace(rig, sample_rate_hz=cell_rate_hz, noise_rms_lpm=0.0)
         self.rig = SimulatedRig(replace(plant, actuator=unquantised), config)
         self.cells = 0

@@ -28,6 +28,7 @@ import signal
 import socket
 import struct
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -261,10 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=None, help="override daq.seed (sensor noise)")
     args = parser.parse_args(argv)
     config = TwinConfig.load(args.config or None)
-    from dataclasses import replace
-
     if args.firmware_clock_error_ppm is not None:
-        config = replace(config, clock=replace(config.clock, firmware_clock_error_ppm=args.firmware_clock_error_ppm))
+        clock = replace(config.clock, firmware_clock_error_ppm=args.firmware_clock_error_ppm)
+        config = replace(config, clock=clock)
     if args.seed is not None:
         config = replace(config, daq=replace(config.daq, seed=args.seed))
     server = TwinServer(config, Path(args.workdir))
