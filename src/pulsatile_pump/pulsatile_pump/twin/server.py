@@ -134,6 +134,18 @@ class TwinServer:
     # -- the loop -------------------------------------------------------------------------
 
     def run(self) -> None:
+        import time
+
+        began_wall, began_cells = time.monotonic(), self.plant.cells
+        try:
+            self._loop()
+        finally:
+            wall = time.monotonic() - began_wall
+            firmware = (self.plant.cells - began_cells) * 1e-3
+            # how fast the twin ran: firmware seconds per wall second (>= 1: at least real time)
+            print(f"TWIN_SPEED firmware_s={firmware:.3f} wall_s={wall:.3f} lost={self.daq.lost}", flush=True)
+
+    def _loop(self) -> None:
         while not self._stop and self.harness.running:
             for key, _ in self.selector.select(timeout=0.05):
                 if key.data == "accept":

@@ -1,0 +1,152 @@
+"""Benchmark: the rig's graph closed through the real firmware, against its digital twin.
+
+`run_graph --twin` (arduino_bridge on the firmware's pty in simavr, flow_sensor reading the
+twin's DAQ, trajectory generator, ILC supervisor, recorder) is run with the firmware's clock
+off against the DAQ's by 0, -0.5 %, -50 ppm, +50 ppm and +0.5 % (and the DAQ started at a
+fraction of a sample off the PWM grid, with a slow wander). For each run, every scored period
+is checked against the truth (twin.analysis): the cut within one DAQ sample of the firmware's
+sync edge, its length within one sample of the firmware's period on the DAQ clock; the error
+of the measured flow and of the true flow (before the sensor, on the firmware's time base)
+from period 5, beside the run without skew and the core runner (run_closed_loop, the same
+plant and noise, update delay 1). Also the other wiring (periods from the bridge's
+firmware-clock events, sync input unused): how far its cuts are off. And how fast the twin
+ran against real time. Writes bench/results/twin.json.
+
+    ROS_DOMAIN_ID=160 python bench/twin.py [--periods 600] [--cases 0,-5000,-50,50,5000]
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pulsatile_pump.cli.run_graph import GraphOptions, run  # noqa: E402
+from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
+from pulsatile_pump.core.control.ilc import IlcSettings  # noqa: E402
+from pulsatile_pump.core.control.modes import make_controller  # noqa: E402
+from pulsatile_pump.core.metrics import period_error  # noqa: E402
+from pulsatile_pump.core.model import PumpModel  # noqa: E402
+from pulsatile_pump.core.paths import config_file  # noqa: E402
+from pulsatile_pump.core.waveform import FourierWaveform  # noqa: E402
+from pulsatile_pump.twin.analysis import period_cuts, twin_speed  # noqa: E402
+from pulsatile_pump.twin.config import TwinConfig  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+FROM_PERIOD = 5
+
+
+def ilc_controller(delay_periods: int = 1):
+    model = PumpModel.load(config_file("model.yaml"))
+    waveform = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
+    settings = IlcSettings(update_delay_periods=delay_periods)
+    return make_controller("ilc", model, waveform, 1000.0, ilc=settings)
+
+
+def core_runner(periods: int, seed: int) -> dict:
+    """The core's closed loop on the twin's plant (sim_rig.yaml, the DAQ's noise), update delay 1."""
+    from dataclasses import replace
+
+    twin = TwinConfig.load()
+    rig = twin.rig()
+    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=seed))
+    controller = ilc_controller(1)
+    results = run_closed_loop(rig, controller, periods, delay_periods=1)
+    measured = [r.error.mean_pct for r in results]
+    true = [period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct for r in results]
+    return {"measured_mean_pct": measured, "true_mean_pct": true}
+
+
+def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: str = "") -> dict:
+    work = Path(tempfile.mkdtemp(prefix=f"twin_{label or int(ppm)}_"))
+    options = GraphOptions(
+        sim=False, twin=True, controller="ilc", periods=periods, bag_path=str(work / "bag"),
+        log_dir=str(work / "logs"), graph_file=graph_file,
+        twin_args=["--firmware-clock-error-ppm", str(ppm), "--seed", str(seed)],
+    )
+    began = time.monotonic()
+    rows, graph = run(options, timeout_s=120.0 + 3.0 * periods, quiet=True)
+    wall = time.monotonic() - began
+    reference = ilc_controller(1).reference_lpm
+    cuts = period_cuts(rows, graph.twin_dir / "truth.f64", graph.twin_dir / "harness-1.log", reference,
+                       1000.0, 1000.0)
+    late = [c for c in cuts if c.period_index >= FROM_PERIOD]
+    firmware_s, twin_wall_s = twin_speed(graph.log_dir / "twin.log") or (float("nan"), float("nan"))
+    return {
+        "label": label or f"{ppm:+g} ppm",
+        "firmware_clock_error_ppm": ppm,
+        "periods_scored": len(rows),
+        "periods_cut_wrong": sum(not c.cut_right for c in cuts),
+        "max_start_error_samples": max((abs(c.start_error_samples) for c in cuts), default=float("nan")),
+        "max_length_error_samples": max((abs(c.cut_length - c.true_length) for c in cuts
+                                         if c.cut_length is not None), default=float("nan")),
+        "true_length_samples_median": float(np.median([c.true_length for c in cuts if c.true_length]))
+        if cuts else float("nan"),
+        "measured_mean_pct_from_5": float(np.nanmean([c.measured_mean_pct for c in late])) if late else None,
+        "true_mean_pct_from_5": float(np.nanmean([c.true_mean_pct for c in late])) if late else None,
+        "measured_mean_pct": [c.measured_mean_pct for c in cuts],
+        "true_mean_pct": [c.true_mean_pct for c in cuts],
+        "start_error_samples": [c.start_error_samples for c in cuts],
+        "firmware_s": firmware_s,
+        "twin_wall_s": twin_wall_s,
+        "speed_x_real_time": firmware_s / twin_wall_s,
+        "graph_wall_s": wall,
+        "exit_codes": graph.exit_codes,
+        "logs": str(work),
+    }
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--periods", type=int, default=600)
+    parser.add_argument("--cases", default="0,-5000,-50,50,5000", help="firmware clock errors, ppm")
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--other-wiring-periods", type=int, default=8)
+    args = parser.parse_args()
+    cases = [float(c) for c in args.cases.split(",") if c]
+    core = core_runner(args.periods, args.seed)
+    core_from_5 = float(np.mean(core["measured_mean_pct"][FROM_PERIOD:]))
+    core_true_from_5 = float(np.mean(core["true_mean_pct"][FROM_PERIOD:]))
+    runs = [twin_run(args.periods, ppm, args.seed) for ppm in cases]
+    other = None
+    if args.other_wiring_periods:
+        graph_a = Path(tempfile.mkdtemp(prefix="twin_wiring_")) / "graph_rig_firmware_clock.yaml"
+        text = config_file("graph_rig.yaml").read_text()
+        graph_a.write_text(text.replace("sync_channel: Dev1/ai1", 'sync_channel: ""')
+                           .replace("publish_period_start: false", "publish_period_start: true"))
+        other = twin_run(args.other_wiring_periods, 0.0, args.seed, str(graph_a), "firmware-clock wiring")
+    base = next((r for r in runs if r["firmware_clock_error_ppm"] == 0.0), None)
+    print(f"core runner (delay 1), from period {FROM_PERIOD}: measured {core_from_5:.3f} %, "
+          f"true {core_true_from_5:.3f} %")
+    print(f"{'case':>22} {'periods':>7} {'cut wrong':>9} {'start err':>9} {'len err':>7} {'len':>7} "
+          f"{'meas %':>7} {'true %':>7} {'d true pp':>9} {'speed':>6}")
+    for r in runs + ([other] if other else []):
+        true_pct = r["true_mean_pct_from_5"]
+        d = true_pct - base["true_mean_pct_from_5"] if base and true_pct is not None else float("nan")
+        print(f"{r['label']:>22} {r['periods_scored']:>7} {r['periods_cut_wrong']:>9} "
+              f"{r['max_start_error_samples']:>9.0f} {r['max_length_error_samples']:>7.0f} "
+              f"{r['true_length_samples_median']:>7.1f} {_pct(r['measured_mean_pct_from_5']):>7} "
+              f"{_pct(true_pct):>7} {d:>9.3f} {r['speed_x_real_time']:>6.2f}")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = {"periods": args.periods, "seed": args.seed, "from_period": FROM_PERIOD,
+           "core_runner": {"measured_mean_pct_from_5": core_from_5, "true_mean_pct_from_5": core_true_from_5,
+                           **core},
+           "runs": runs, "firmware_clock_wiring": other}
+    (RESULTS / "twin.json").write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,100 @@
+"""What a twin run did, judged against what really happened (truth log, harness log).
+
+The truth log (server.TRUTH_COLUMNS) gives, for every DAQ sample flow_sensor got, the firmware
+time it was taken at and the true flow. The harness log gives the firmware's sync edges on the
+firmware clock. So for each period the graph scored (period_metrics: start_time_s on the DAQ
+clock) this module finds:
+  - the true period start on the DAQ: the firmware's sync edge mapped onto the DAQ's sample
+    index (fractional), against the sample flow_sensor cut the period at (within one sample:
+    the first sample at or after the edge);
+  - the period's true length in DAQ samples, against the one between consecutive cuts;
+  - the error of the true flow (before the sensor) on the firmware's time base: the period's
+    table samples are at edge + j / table rate on the firmware clock, interpolated from the
+    truth log, scored with the paper's metric like the measured flow.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.metrics import period_error
+from .server import read_truth
+
+
+def firmware_sync_edges_s(harness_log: str | Path) -> np.ndarray:
+    """Rising edges of the sync pin on the firmware clock (s), from a pp_harness log."""
+    edges = []
+    for line in Path(harness_log).read_text().splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[0] == "PIN" and parts[2] == "SYNC" and parts[3] == "1":
+            edges.append(int(parts[1]) / 16_000_000)
+    return np.array(edges)
+
+
+@dataclass(frozen=True)
+class PeriodCut:
+    """One scored period against the truth (samples on the DAQ clock)."""
+
+    period_index: int
+    cut_sample: int
+    true_start_sample: float
+    cut_length: int | None
+    true_length: float | None
+    measured_mean_pct: float
+    true_mean_pct: float
+
+    @property
+    def start_error_samples(self) -> float:
+        """Cut sample minus the first DAQ sample at or after the true edge."""
+        return self.cut_sample - float(np.ceil(self.true_start_sample - 1e-9))
+
+    @property
+    def cut_right(self) -> bool:
+        """Start within one sample, length within one sample of the firmware's period."""
+        start_ok = abs(self.start_error_samples) <= 1
+        length_ok = self.cut_length is None or abs(self.cut_length - self.true_length) <= 1
+        return start_ok and length_ok
+
+
+def period_cuts(rows: list[dict], truth_path: str | Path, harness_log: str | Path,
+                reference_lpm: np.ndarray, table_rate_hz: float, daq_rate_hz: float) -> list[PeriodCut]:
+    """Every scored period (rows of period_metrics) against the firmware's and the plant's truth."""
+    truth = read_truth(truth_path)
+    order = np.argsort(truth["daq_index"])
+    index, t_fw, true_flow = (truth[k][order] for k in ("daq_index", "firmware_t_s", "true_flow_lpm"))
+    edges_fw = firmware_sync_edges_s(harness_log)
+    edges_fw = edges_fw[(edges_fw >= t_fw[0]) & (edges_fw <= t_fw[-1])]
+    edge_samples = np.interp(edges_fw, t_fw, index)  # the true edge, fractional DAQ sample
+    n = reference_lpm.size
+    cuts: list[PeriodCut] = []
+    starts = sorted((int(r["period_index"]), float(r["start_time_s"]), float(r["mean_pct"])) for r in rows)
+    for k, (period, start_s, mean_pct) in enumerate(starts):
+        cut = round(start_s * daq_rate_hz)
+        if edge_samples.size == 0:
+            break
+        nearest = int(np.argmin(np.abs(edge_samples - cut)))
+        true_start = float(edge_samples[nearest])
+        cut_length = true_length = None
+        if k + 1 < len(starts) and starts[k + 1][0] == period + 1 and nearest + 1 < edge_samples.size:
+            cut_length = round(starts[k + 1][1] * daq_rate_hz) - cut
+            true_length = float(edge_samples[nearest + 1] - true_start)
+        grid_fw = edges_fw[nearest] + np.arange(n) / table_rate_hz
+        if grid_fw[-1] > t_fw[-1]:
+            true_pct = float("nan")
+        else:
+            true_flow_fw = np.interp(grid_fw, t_fw, true_flow)
+            true_pct = period_error(true_flow_fw, reference_lpm, table_rate_hz).mean_pct
+        cuts.append(PeriodCut(period, cut, true_start, cut_length, true_length, mean_pct, true_pct))
+    return cuts
+
+
+def twin_speed(twin_log: str | Path) -> tuple[float, float] | None:
+    """(firmware seconds, wall seconds) the twin process ran, from its TWIN_SPEED line."""
+    for line in Path(twin_log).read_text(errors="replace").splitlines():
+        if line.startswith("TWIN_SPEED"):
+            fields = dict(part.split("=", 1) for part in line.split()[1:])
+            return float(fields["firmware_s"]), float(fields["wall_s"])
+    return None

@@ -1,0 +1,139 @@
+"""The rig's graph closed through the real firmware: run_graph --twin, short runs.
+
+arduino_bridge talks to the ELF in simavr over its pty, flow_sensor reads the twin's DAQ (its
+own clock, a start offset, a slow wander), the ILC supervisor learns between them. Judged
+against the truth the twin logs (twin.analysis): every period cut at the firmware's sync edge
+and as long as the firmware's period on the DAQ clock, within one DAQ sample; the ILC's error
+from period 5 within 0.05 pp of the core runner (same plant and noise, update delay 1);
+nothing recorded lost. Timing is the firmware's simulated clock and the DAQ's, never the wall.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from domains import domain_id
+
+pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
+
+PERIODS = 16
+FROM_PERIOD = 5
+SEED = 3
+
+
+@pytest.fixture(scope="module")
+def twin_env(firmware_built):
+    """This module's DDS domain in os.environ (run_graph's node processes and its monitor)."""
+    import rclpy
+
+    keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.update(ROS_DOMAIN_ID=str(domain_id(64)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                      FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    if rclpy.ok():
+        rclpy.shutdown()
+    yield
+    rclpy.try_shutdown()
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+def _reference() -> np.ndarray:
+    from pulsatile_pump.core.paths import config_file
+    from pulsatile_pump.core.waveform import FourierWaveform
+
+    return FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")).sample(1000.0)[1]
+
+
+def _twin_run(tmp_path, periods: int, ppm: float):
+    from pulsatile_pump.cli.run_graph import GraphOptions, run
+    from pulsatile_pump.twin.analysis import period_cuts
+
+    options = GraphOptions(
+        sim=False, twin=True, controller="ilc", periods=periods, bag_path=str(tmp_path / "bag"),
+        log_dir=str(tmp_path / "logs"),
+        twin_args=["--firmware-clock-error-ppm", str(ppm), "--seed", str(SEED)],
+    )
+    rows, graph = run(options, timeout_s=240.0 + 10.0 * periods, quiet=True)
+    assert len(rows) >= periods, graph.log("run_to_run_supervisor")[-3000:] + graph.log("twin")[-2000:]
+    cuts = period_cuts(rows, graph.twin_dir / "truth.f64", graph.twin_dir / "harness-1.log", _reference(),
+                       1000.0, 1000.0)
+    return rows, graph, cuts
+
+
+@pytest.fixture(scope="module")
+def ilc_run(twin_env, tmp_path_factory):
+    return _twin_run(tmp_path_factory.mktemp("twin_ilc"), PERIODS, 0.0)
+
+
+def _core_runner_true_error(periods: int) -> np.ndarray:
+    """The core runner on the twin's plant with the DAQ's noise, update delay 1 (true flow error)."""
+    from dataclasses import replace
+
+    from pulsatile_pump.core.closed_loop import run_closed_loop
+    from pulsatile_pump.core.control.ilc import IlcSettings
+    from pulsatile_pump.core.control.modes import make_controller
+    from pulsatile_pump.core.metrics import period_error
+    from pulsatile_pump.core.model import PumpModel
+    from pulsatile_pump.core.paths import config_file
+    from pulsatile_pump.core.rig import SimulatedRig
+    from pulsatile_pump.core.waveform import FourierWaveform
+    from pulsatile_pump.twin.config import TwinConfig
+
+    twin = TwinConfig.load()
+    rig = twin.rig()
+    rig = SimulatedRig(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
+    controller = make_controller(
+        "ilc", PumpModel.load(config_file("model.yaml")),
+        FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")), 1000.0,
+        ilc=IlcSettings(update_delay_periods=1),
+    )
+    results = run_closed_loop(rig, controller, periods, delay_periods=1)
+    return np.array([period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct for r in results])
+
+
+def test_every_period_cut_at_the_sync_edge_within_one_sample(ilc_run):
+    _, _, cuts = ilc_run
+    assert len(cuts) >= PERIODS
+    wrong = [c for c in cuts if not c.cut_right]
+    assert not wrong, wrong
+    lengths = [c.cut_length for c in cuts if c.cut_length is not None]
+    assert len(lengths) >= PERIODS - 1 and set(lengths) <= {999, 1000, 1001}
+
+
+def test_ilc_through_the_firmware_reaches_the_core_runner_error(ilc_run):
+    rows, _, cuts = ilc_run
+    twin_true = np.array([c.true_mean_pct for c in cuts if c.period_index >= FROM_PERIOD][: PERIODS - FROM_PERIOD])
+    core_true = _core_runner_true_error(PERIODS)[FROM_PERIOD:]
+    assert np.all(np.isfinite(twin_true))
+    assert abs(twin_true.mean() - core_true.mean()) <= 0.05, (twin_true, core_true)
+    measured = np.array([r["mean_pct"] for r in rows if r["period_index"] >= FROM_PERIOD])
+    assert measured.mean() < 0.5  # learned: the paper's feed-forward alone is about 1.3 %
+
+
+def test_nothing_recorded_lost_and_the_graph_stops_cleanly(ilc_run):
+    from pulsatile_pump.analysis.bag_reader import read_run
+
+    _, graph, _ = ilc_run
+    assert all(code in (0, -15) for code in graph.exit_codes.values()), graph.exit_codes
+    record = read_run(str(graph.bag_path))
+    t = record.flow_t_s
+    assert t.size > PERIODS * 1000
+    steps = np.rint(np.diff(t) * 1000.0)
+    assert np.all(steps == 1), "flow samples missing or repeated in the bag"
+    status = graph.final_status.get("flow_sensor", {})
+    assert status.get("last_error", "") == ""
+
+
+def test_firmware_clock_half_a_percent_fast_still_cut_right(twin_env, tmp_path):
+    """A resonator 0.5 % fast: the firmware's 1000-sample period lasts 995 DAQ samples."""
+    _, _, cuts = _twin_run(tmp_path, 6, 5000.0)
+    assert len(cuts) >= 6
+    assert all(c.cut_right for c in cuts), cuts
+    lengths = [c.cut_length for c in cuts if c.cut_length is not None]
+    assert lengths and set(lengths) <= {994, 995, 996}
