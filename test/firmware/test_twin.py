@@ -94,7 +94,8 @@ def _core_runner_true_error(periods: int) -> np.ndarray:
         ilc=IlcSettings(update_delay_periods=1),
     )
     results = run_closed_loop(rig, controller, periods, delay_periods=1)
-    return np.array([period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct for r in results])
+    reference = controller.reference_lpm
+    return np.array([period_error(r.true_flow_lpm, reference, 1000.0).mean_pct for r in results])
 
 
 def test_every_period_cut_at_the_sync_edge_within_one_sample(ilc_run):
@@ -108,7 +109,8 @@ def test_every_period_cut_at_the_sync_edge_within_one_sample(ilc_run):
 
 def test_ilc_through_the_firmware_reaches_the_core_runner_error(ilc_run):
     rows, _, cuts = ilc_run
-    twin_true = np.array([c.true_mean_pct for c in cuts if c.period_index >= FROM_PERIOD][: PERIODS - FROM_PERIOD])
+    late = [c.true_mean_pct for c in cuts if c.period_index >= FROM_PERIOD]
+    twin_true = np.array(late[: PERIODS - FROM_PERIOD])
     core_true = _core_runner_true_error(PERIODS)[FROM_PERIOD:]
     assert np.all(np.isfinite(twin_true))
     assert abs(twin_true.mean() - core_true.mean()) <= 0.05, (twin_true, core_true)
