@@ -1,8 +1,9 @@
 """Benchmark: the fault-injection suite, one line per fault.
 
-Runs the fault tests (serial link, bridge, graph nodes, flow data, recorder) as they run in
-`make test`, collects the FAULT line each scenario prints (injected, detected, recovered, data
-lost, time to safe state), prints them as a table and writes bench/results/faults.json.
+Runs the fault tests (serial link, bridge, the twin's lab faults, graph nodes, flow data,
+recorder) as they run in `make test`, collects the FAULT line each scenario prints (injected,
+detected, recovered, data lost, time to safe state), prints them as a table and writes
+bench/results/faults.json.
 Data lost must be zero everywhere; the script exits 1 otherwise or when a scenario fails.
 """
 
@@ -21,6 +22,7 @@ SUITES = [
     "test/firmware/test_faults_serial.py",
     "test/firmware/test_faults_bridge.py",
     "test/firmware/test_safety_hostile_host.py",
+    "test/firmware/test_twin_faults.py",
     "test/integration/test_faults_nodes.py",
     "test/integration/test_faults_flow.py",
     "test/integration/test_faults_recorder.py",

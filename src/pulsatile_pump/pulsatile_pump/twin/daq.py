@@ -116,9 +116,15 @@ class SimulatedDaq:
         self.buffer.append(samples)
         self.buffered += samples.volts.size
         while self.buffered > self.wiring.buffer_samples:  # overrun: the oldest are overwritten
-            old = self.buffer.popleft()
-            self.buffered -= old.volts.size
-            self.lost += old.volts.size
+            excess = self.buffered - self.wiring.buffer_samples
+            old = self.buffer[0]
+            gone = min(excess, old.volts.size)
+            if gone == old.volts.size:
+                self.buffer.popleft()
+            else:
+                self.buffer[0] = _tail(old, gone)
+            self.buffered -= gone
+            self.lost += gone
         pins.forget_sync_before(int(cycles[-1]))
         plant.forget_before(int(cycles[-1]))
         return index.size
@@ -142,7 +148,7 @@ class SimulatedDaq:
 
     def take(self, samples: int) -> DaqSamples | None:
         """The next `samples` consecutive samples (or None until they are there)."""
-        if self.buffered < samples:
+        if samples < 1 or self.buffered < samples:
             return None
         parts: list[DaqSamples] = []
         need = samples
