@@ -29,15 +29,12 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 from pulsatile_pump.cli.run_graph import GraphOptions, run  # noqa: E402
-from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
 from pulsatile_pump.core.control.ilc import IlcSettings  # noqa: E402
 from pulsatile_pump.core.control.modes import make_controller  # noqa: E402
-from pulsatile_pump.core.metrics import period_error  # noqa: E402
 from pulsatile_pump.core.model import PumpModel  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
 from pulsatile_pump.core.waveform import FourierWaveform  # noqa: E402
-from pulsatile_pump.twin.analysis import period_cuts, twin_speed  # noqa: E402
-from pulsatile_pump.twin.config import TwinConfig  # noqa: E402
+from pulsatile_pump.twin.analysis import core_runner_errors, period_cuts, twin_speed  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -49,20 +46,6 @@ def ilc_controller(delay_periods: int = 1):
     waveform = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
     settings = IlcSettings(update_delay_periods=delay_periods)
     return make_controller("ilc", model, waveform, 1000.0, ilc=settings)
-
-
-def core_runner(periods: int, seed: int) -> dict:
-    """The core's closed loop on the twin's plant (sim_rig.yaml, the DAQ's noise), update delay 1."""
-    from dataclasses import replace
-
-    twin = TwinConfig.load()
-    rig = twin.rig()
-    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=seed))
-    controller = ilc_controller(1)
-    results = run_closed_loop(rig, controller, periods, delay_periods=1)
-    measured = [r.error.mean_pct for r in results]
-    true = [period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct for r in results]
-    return {"measured_mean_pct": measured, "true_mean_pct": true}
 
 
 def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: str = "") -> dict:
@@ -116,9 +99,10 @@ def main() -> int:
     parser.add_argument("--other-wiring-periods", type=int, default=8)
     args = parser.parse_args()
     cases = [float(c) for c in args.cases.split(",") if c]
-    core = core_runner(args.periods, args.seed)
-    core_from_5 = float(np.mean(core["measured_mean_pct"][FROM_PERIOD:]))
-    core_true_from_5 = float(np.mean(core["true_mean_pct"][FROM_PERIOD:]))
+    core_measured, core_true = core_runner_errors(args.periods, args.seed)
+    core = {"measured_mean_pct": core_measured.tolist(), "true_mean_pct": core_true.tolist()}
+    core_from_5 = float(np.mean(core_measured[FROM_PERIOD:]))
+    core_true_from_5 = float(np.mean(core_true[FROM_PERIOD:]))
     runs = [twin_run(args.periods, ppm, args.seed) for ppm in cases]
     other = None
     if args.other_wiring_periods:

@@ -10,11 +10,9 @@ nothing recorded lost. Timing is the firmware's simulated clock and the DAQ's, n
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
-from domains import domain_id
+from twin_helpers import twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
 
@@ -25,22 +23,8 @@ SEED = 3
 
 @pytest.fixture(scope="module")
 def twin_env(firmware_built):
-    """This module's DDS domain in os.environ (run_graph's node processes and its monitor)."""
-    import rclpy
-
-    keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS")
-    saved = {k: os.environ.get(k) for k in keys}
-    os.environ.update(ROS_DOMAIN_ID=str(domain_id(64)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                      FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
-    if rclpy.ok():
-        rclpy.shutdown()
-    yield
-    rclpy.try_shutdown()
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
+    with twin_domain(64):
+        yield
 
 
 def _reference() -> np.ndarray:
@@ -71,33 +55,6 @@ def ilc_run(twin_env, tmp_path_factory):
     return _twin_run(tmp_path_factory.mktemp("twin_ilc"), PERIODS, 0.0)
 
 
-def _core_runner_true_error(periods: int) -> np.ndarray:
-    """The core runner on the twin's plant with the DAQ's noise, update delay 1 (true flow error)."""
-    from dataclasses import replace
-
-    from pulsatile_pump.core.closed_loop import run_closed_loop
-    from pulsatile_pump.core.control.ilc import IlcSettings
-    from pulsatile_pump.core.control.modes import make_controller
-    from pulsatile_pump.core.metrics import period_error
-    from pulsatile_pump.core.model import PumpModel
-    from pulsatile_pump.core.paths import config_file
-    from pulsatile_pump.core.rig import SimulatedRig
-    from pulsatile_pump.core.waveform import FourierWaveform
-    from pulsatile_pump.twin.config import TwinConfig
-
-    twin = TwinConfig.load()
-    rig = twin.rig()
-    rig = SimulatedRig(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
-    controller = make_controller(
-        "ilc", PumpModel.load(config_file("model.yaml")),
-        FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")), 1000.0,
-        ilc=IlcSettings(update_delay_periods=1),
-    )
-    results = run_closed_loop(rig, controller, periods, delay_periods=1)
-    reference = controller.reference_lpm
-    return np.array([period_error(r.true_flow_lpm, reference, 1000.0).mean_pct for r in results])
-
-
 def test_every_period_cut_at_the_sync_edge_within_one_sample(ilc_run):
     _, _, cuts = ilc_run
     assert len(cuts) >= PERIODS
@@ -111,7 +68,9 @@ def test_ilc_through_the_firmware_reaches_the_core_runner_error(ilc_run):
     rows, _, cuts = ilc_run
     late = [c.true_mean_pct for c in cuts if c.period_index >= FROM_PERIOD]
     twin_true = np.array(late[: PERIODS - FROM_PERIOD])
-    core_true = _core_runner_true_error(PERIODS)[FROM_PERIOD:]
+    from pulsatile_pump.twin.analysis import core_runner_errors
+
+    core_true = core_runner_errors(PERIODS, SEED)[1][FROM_PERIOD:]
     assert np.all(np.isfinite(twin_true))
     assert abs(twin_true.mean() - core_true.mean()) <= 0.05, (twin_true, core_true)
     measured = np.array([r["mean_pct"] for r in rows if r["period_index"] >= FROM_PERIOD])

@@ -11,12 +11,12 @@ once the rig is back. Each fault prints a FAULT line (bench/faults.py collects t
 
 from __future__ import annotations
 
-import os
 import threading
+import time
 
 import numpy as np
 import pytest
-from domains import domain_id
+from twin_helpers import twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
 
@@ -31,21 +31,8 @@ SPIKE_LIMIT_PCT = 1.0
 
 @pytest.fixture(scope="module")
 def twin_env(firmware_built):
-    import rclpy
-
-    keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS")
-    saved = {k: os.environ.get(k) for k in keys}
-    os.environ.update(ROS_DOMAIN_ID=str(domain_id(65)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                      FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
-    if rclpy.ok():
-        rclpy.shutdown()
-    yield
-    rclpy.try_shutdown()
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
+    with twin_domain(65):
+        yield
 
 
 class Injector:
@@ -69,15 +56,23 @@ class Injector:
         self.thread.start()
         return self.monitor.wait_for_publishers(("period_metrics",), 60.0)
 
+    def _wait_scored(self, count: int, timeout_s: float = 900.0) -> list[dict]:
+        """The monitor's rows once `count` periods are scored (polled: the test thread waits on it)."""
+        deadline = time.monotonic() + timeout_s
+        while len(self.monitor.metrics) < count:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the graph did not score {count} periods")
+            time.sleep(0.1)
+        return list(self.monitor.metrics)
+
     def _run(self) -> None:
         from pulsatile_pump.twin.control import TwinControl
 
         try:
             control = TwinControl(self.graph.twin_dir / "daq.sock")
             for k, fault in enumerate(FAULTS):
-                if not self.monitor.wait_for_periods(SETTLE_PERIODS * (k + 1), 600.0):
-                    raise TimeoutError(f"{fault}: the graph did not score {SETTLE_PERIODS * (k + 1)} periods")
-                self.after_period[fault] = int(self.monitor.metrics[-1]["period_index"])
+                scored = self._wait_scored(SETTLE_PERIODS * (k + 1))
+                self.after_period[fault] = int(scored[-1]["period_index"])
                 self.firmware_t_s[fault] = control.status()["firmware_t_s"]
                 if fault.startswith("daq overrun"):
                     control.send("GAP 300")
@@ -116,7 +111,8 @@ def fault_run(twin_env, tmp_path_factory):
             injector.proxy.stop()
         monitor.close()
     assert injector.error is None, injector.error
-    assert done, f"only {len(monitor.metrics)} periods: {graph.log('run_to_run_supervisor')[-2000:]}"
+    proxy = injector.proxy.stats if injector.proxy else None
+    assert done, f"only {len(monitor.metrics)} periods; proxy {proxy}; {graph.log('arduino_bridge')[-1500:]}"
     return graph, list(monitor.metrics), injector, recorder, sensor
 
 

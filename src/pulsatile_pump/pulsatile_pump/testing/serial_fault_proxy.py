@@ -176,6 +176,8 @@ class SerialFaultProxy:
                 view = view[written:]
             except BlockingIOError:
                 time.sleep(0.0005)
+            except OSError:
+                return  # vanish() closed the port meanwhile: the bytes are lost, as on a pulled cable
 
     def _run(self) -> None:
         while not self._stop.is_set():

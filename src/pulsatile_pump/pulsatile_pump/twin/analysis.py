@@ -98,3 +98,33 @@ def twin_speed(twin_log: str | Path) -> tuple[float, float] | None:
             fields = dict(part.split("=", 1) for part in line.split()[1:])
             return float(fields["firmware_s"]), float(fields["wall_s"])
     return None
+
+
+def core_runner_errors(periods: int, seed: int, delay_periods: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The yardstick: the core's closed loop (run_closed_loop) with the ILC on the twin's plant
+    (config/twin.yaml: its rig file, the DAQ's noise), the update landing `delay_periods` late as
+    on the Arduino. Returns (measured, true-flow) mean % per period."""
+    from dataclasses import replace
+
+    from ..core.closed_loop import run_closed_loop
+    from ..core.control.ilc import IlcSettings
+    from ..core.control.modes import make_controller
+    from ..core.model import PumpModel
+    from ..core.paths import config_file
+    from ..core.rig import SimulatedRig
+    from ..core.waveform import FourierWaveform
+    from .config import TwinConfig
+
+    twin = TwinConfig.load()
+    rig = twin.rig()
+    rig = SimulatedRig(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=seed))
+    controller = make_controller(
+        "ilc", PumpModel.load(config_file("model.yaml")),
+        FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")), 1000.0,
+        ilc=IlcSettings(update_delay_periods=delay_periods),
+    )
+    results = run_closed_loop(rig, controller, periods, delay_periods=delay_periods)
+    reference = controller.reference_lpm
+    measured = np.array([r.error.mean_pct for r in results])
+    true = np.array([period_error(r.true_flow_lpm, reference, 1000.0).mean_pct for r in results])
+    return measured, true

@@ -28,6 +28,7 @@ import signal
 import socket
 import struct
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -42,6 +43,9 @@ from .plant import TwinPlant
 BLOCK_MAGIC = b"DAQB"
 BLOCK_HEADER = struct.Struct("<4sQI")
 TRUTH_COLUMNS = ("daq_index", "firmware_t_s", "true_flow_lpm", "sensor_lpm", "volts")
+BATCH_S = 0.005
+"""Wall time between the loop's passes: ~5 cells per plant step instead of one (CPU), far below
+the DAQ's block time (50 ms) and with the pipe (64 kB, ~2 s of stream) never full."""
 MAX_PENDING_BYTES = 1 << 16
 """Blocks wait in the DAQ's buffer, not in the socket, while the reader is behind."""
 
@@ -134,8 +138,6 @@ class TwinServer:
     # -- the loop -------------------------------------------------------------------------
 
     def run(self) -> None:
-        import time
-
         began_wall, began_cells = time.monotonic(), self.plant.cells
         try:
             self._loop()
@@ -147,6 +149,7 @@ class TwinServer:
 
     def _loop(self) -> None:
         while not self._stop and self.harness.running:
+            time.sleep(BATCH_S)  # the pin stream waits in the pipe: a batch of cells per step
             for key, _ in self.selector.select(timeout=0.05):
                 if key.data == "accept":
                     self._accept()
