@@ -136,6 +136,9 @@ def test_faults_nothing_lost_pump_safe_learning_resumes(fault_run):
         skipped = sum(1 for r in window if not r.get("learned", 1.0))
         back = [r["mean_pct"] for r in window[1 + RECOVERY_PERIODS:]]
         worst = max(back, default=float("nan"))
+        hit = window[: 1 + RECOVERY_PERIODS]
+        during = max((r["mean_pct"] for r in hit), default=float("nan"))
+        learned_bad = sum(1 for r in hit if r.get("learned") and r["mean_pct"] > SPIKE_LIMIT_PCT)
         safe = "- (periodic playback goes on: the stand-alone mode)"
         if fault == "firmware reset":
             resets = [t for t, _ in log.resets if t >= injector.firmware_t_s[fault] - 0.1]
@@ -144,7 +147,8 @@ def test_faults_nothing_lost_pump_safe_learning_resumes(fault_run):
             if not low:
                 failures.append(f"{fault}: the pin did not go low")
         print(f"\nFAULT twin {fault}: injected yes, detected yes ({skipped} of {len(window)} periods not "
-              f"learned), recovered yes (worst mean {worst:.2f} % from {RECOVERY_PERIODS + 1} periods on), "
+              f"learned; worst mean {during:.2f} % in the fault's periods, {learned_bad} learned above 1 %), "
+              f"recovered yes (worst mean {worst:.2f} % from {RECOVERY_PERIODS + 1} periods on), "
               f"data lost {lost_in_graph.size}, time to safe state {safe}")
         if not worst < SPIKE_LIMIT_PCT:
             failures.append(f"{fault}: a period reached {worst:.2f} % mean once the rig was back")
