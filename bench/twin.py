@@ -26,6 +26,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 from pulsatile_pump.cli.run_graph import GraphOptions, run  # noqa: E402
@@ -35,6 +36,7 @@ from pulsatile_pump.core.model import PumpModel  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
 from pulsatile_pump.core.waveform import FourierWaveform  # noqa: E402
 from pulsatile_pump.twin.analysis import core_runner_errors, period_cuts, twin_speed  # noqa: E402
+from pulsatile_pump.twin.config import TwinConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -87,6 +89,76 @@ def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: s
     }
 
 
+def identification_through_twin(seed: int) -> dict:
+    """The identification programme through the firmware, beside identify_rig on the same plant.
+
+    The programme (config/identification.yaml) does not fit the firmware's 1024-sample table as
+    one play-once (docs/twin.md), so its segments go out as `duty_command`s (streaming), each at
+    its start on the firmware's clock; the fit (fit_from_data, as `identify` does) takes the
+    flow the DAQ measured and the duty the SSR pin really had at each DAQ sample (the twin's
+    truth: through the rig's wiring the bridge's duty_applied is on the other clock).
+    """
+    from pulsatile_pump.cli import run_graph
+    from pulsatile_pump.core.identification import (
+        IdentificationConfig,
+        fit_from_data,
+        identify_rig,
+        programme_table,
+    )
+    from pulsatile_pump.core.identification.programme import trim_idle
+    from pulsatile_pump.core.model import Actuator
+    from pulsatile_pump.twin.control import TwinControl
+    from pulsatile_pump.twin.server import read_truth
+    from std_msgs.msg import Float64
+
+    from pulsatile_pump import ros_interface as ri
+
+    config = IdentificationConfig.load(config_file("identification.yaml"))
+    _, segments = programme_table(config, 1000.0)
+    work = Path(tempfile.mkdtemp(prefix="twin_identify_"))
+    options = GraphOptions(sim=False, twin=True, controller="paper", periods=0, bag_path=str(work / "bag"),
+                           log_dir=str(work / "logs"), twin_args=["--seed", str(seed)])
+    graph = run_graph.Graph(options)
+    monitor = run_graph.GraphMonitor(node_name="twin_identify")
+    command = monitor.node.create_publisher(Float64, ri.DUTY_COMMAND, ri.COMMAND_QOS)
+    try:
+        graph.start(lambda: monitor.wait_for_publishers(("period_metrics",), 60.0))
+        monitor.wait_for_periods(2, 120.0)  # the bridge plays, the DAQ reads
+        control = TwinControl(graph.twin_dir / "daq.sock")
+        command.publish(Float64(data=0.0))  # streaming from here: no table, no sync pulses
+        t0 = control.wait_firmware_time(control.status()["firmware_t_s"] + 2.0)["firmware_t_s"]
+        for segment in segments:
+            control.wait_firmware_time(t0 + segment.start / 1000.0)
+            command.publish(Float64(data=float(segment.duty)))
+        control.wait_firmware_time(t0 + segments[-1].stop / 1000.0)
+        command.publish(Float64(data=0.0))
+        control.wait_firmware_time(t0 + segments[-1].stop / 1000.0 + 1.0)
+        control.close()
+    finally:
+        graph.stop()
+        monitor.close()
+    truth = read_truth(graph.twin_dir / "truth.f64")
+    twin = TwinConfig.load()
+    flow = twin.daq.scale_lpm_per_volt * truth["volts"] + twin.daq.offset_lpm  # the calibration
+    begin = int(np.searchsorted(truth["firmware_t_s"], t0))
+    t, duty, flow = trim_idle(truth["daq_index"][begin:] / 1000.0, truth["duty"][begin:], flow[begin:])
+    through = fit_from_data(t, duty, flow, config, Actuator())
+    rig = twin.rig()
+    core = identify_rig(type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm,
+                                                     seed=seed)), config)
+    names = ("dc_gain", "slow_pole_rad_s", "resonance_hz", "damping")
+    a, b = through.dynamics.parameters, core.dynamics.parameters
+    return {
+        "structure": [through.dynamics.structure.label, core.dynamics.structure.label],
+        "twin": {k: a[k] for k in names}, "core_identify_rig": {k: b[k] for k in names},
+        "difference_percent": {k: 100.0 * (a[k] - b[k]) / b[k] for k in names},
+        "steady_flow_lpm_at_duty": {f"{d:.2f}": [float(through.model.steady_flow(np.array([d]))[0]),
+                                                 float(core.model.steady_flow(np.array([d]))[0])]
+                                    for d in (0.2, 0.4, 0.6, 0.8)},
+        "logs": str(work),
+    }
+
+
 def _pct(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
@@ -97,6 +169,8 @@ def main() -> int:
     parser.add_argument("--cases", default="0,-5000,-50,50,5000", help="firmware clock errors, ppm")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--other-wiring-periods", type=int, default=8)
+    parser.add_argument("--identify", action=argparse.BooleanOptionalAction, default=True,
+                        help="the identification programme through the firmware")
     args = parser.parse_args()
     cases = [float(c) for c in args.cases.split(",") if c]
     core_measured, core_true = core_runner_errors(args.periods, args.seed)
@@ -111,6 +185,7 @@ def main() -> int:
         graph_a.write_text(text.replace("sync_channel: Dev1/ai1", 'sync_channel: ""')
                            .replace("publish_period_start: false", "publish_period_start: true"))
         other = twin_run(args.other_wiring_periods, 0.0, args.seed, str(graph_a), "firmware-clock wiring")
+    identification = identification_through_twin(args.seed) if args.identify else None
     base = next((r for r in runs if r["firmware_clock_error_ppm"] == 0.0), None)
     print(f"core runner (delay 1), from period {FROM_PERIOD}: measured {core_from_5:.3f} %, "
           f"true {core_true_from_5:.3f} %")
@@ -123,11 +198,16 @@ def main() -> int:
               f"{r['max_start_error_samples']:>9.0f} {r['max_length_error_samples']:>7.0f} "
               f"{r['true_length_samples_median']:>7.1f} {_pct(r['measured_mean_pct_from_5']):>7} "
               f"{_pct(true_pct):>7} {d:>9.3f} {r['speed_x_real_time']:>6.2f}")
+    if identification:
+        print(f"identification through the firmware vs identify_rig ({identification['structure']}):")
+        for name, diff in identification["difference_percent"].items():
+            print(f"  {name:>16} twin {identification['twin'][name]:10.4f}  core "
+                  f"{identification['core_identify_rig'][name]:10.4f}  {diff:+6.2f} %")
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = {"periods": args.periods, "seed": args.seed, "from_period": FROM_PERIOD,
            "core_runner": {"measured_mean_pct_from_5": core_from_5, "true_mean_pct_from_5": core_true_from_5,
                            **core},
-           "runs": runs, "firmware_clock_wiring": other}
+           "runs": runs, "firmware_clock_wiring": other, "identification": identification}
     (RESULTS / "twin.json").write_text(json.dumps(out, indent=1))
     return 0
 

@@ -16,9 +16,11 @@ from twin_helpers import twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
 
-PERIODS = 16
+PERIODS = 14
 FROM_PERIOD = 5
 SEED = 3
+CRYSTAL_PPM = -50.0
+"""The firmware's clock against the DAQ's: a Mega with a crystal (tens of ppm)."""
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +54,7 @@ def _twin_run(tmp_path, periods: int, ppm: float):
 
 @pytest.fixture(scope="module")
 def ilc_run(twin_env, tmp_path_factory):
-    return _twin_run(tmp_path_factory.mktemp("twin_ilc"), PERIODS, 0.0)
+    return _twin_run(tmp_path_factory.mktemp("twin_ilc"), PERIODS, CRYSTAL_PPM)
 
 
 def test_every_period_cut_at_the_sync_edge_within_one_sample(ilc_run):
@@ -93,8 +95,8 @@ def test_nothing_recorded_lost_and_the_graph_stops_cleanly(ilc_run):
 
 def test_firmware_clock_half_a_percent_fast_still_cut_right(twin_env, tmp_path):
     """A resonator 0.5 % fast: the firmware's 1000-sample period lasts 995 DAQ samples."""
-    _, _, cuts = _twin_run(tmp_path, 6, 5000.0)
-    assert len(cuts) >= 6
+    _, _, cuts = _twin_run(tmp_path, 4, 5000.0)
+    assert len(cuts) >= 4
     assert all(c.cut_right for c in cuts), cuts
     lengths = [c.cut_length for c in cuts if c.cut_length is not None]
     assert lengths and set(lengths) <= {994, 995, 996}

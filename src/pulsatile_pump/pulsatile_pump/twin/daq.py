@@ -54,6 +54,8 @@ class DaqSamples:
     firmware_t_s: np.ndarray
     true_flow_lpm: np.ndarray
     sensor_lpm: np.ndarray
+    duty: np.ndarray
+    """The SSR pin's duty at each sample (truth, for benchmarks: a DAQ does not see it)."""
 
 
 class SimulatedDaq:
@@ -105,7 +107,7 @@ class SimulatedDaq:
         volts = (measured - self.wiring.offset_lpm) / self.wiring.scale_lpm_per_volt
         sync = self._sync(pins.sync_level(cycles.astype(np.int64))) * self.wiring.sync_high_volts
         self.next_index = end
-        samples = DaqSamples(int(index[0]), volts, sync, t_fw, true_flow, sensor)
+        samples = DaqSamples(int(index[0]), volts, sync, t_fw, true_flow, sensor, plant.duty_at(cycles))
         if self._drop:
             lost = min(self._drop, index.size)
             self._drop -= lost
@@ -167,15 +169,16 @@ class SimulatedDaq:
         return DaqSamples(
             parts[0].first,
             *(np.concatenate([getattr(p, name) for p in parts])
-              for name in ("volts", "sync_volts", "firmware_t_s", "true_flow_lpm", "sensor_lpm")),
+              for name in FIELDS),
         )
 
 
+FIELDS = ("volts", "sync_volts", "firmware_t_s", "true_flow_lpm", "sensor_lpm", "duty")
+
+
 def _head(s: DaqSamples, n: int) -> DaqSamples:
-    return DaqSamples(s.first, s.volts[:n], s.sync_volts[:n], s.firmware_t_s[:n], s.true_flow_lpm[:n],
-                      s.sensor_lpm[:n])
+    return DaqSamples(s.first, *(getattr(s, name)[:n] for name in FIELDS))
 
 
 def _tail(s: DaqSamples, n: int) -> DaqSamples:
-    return DaqSamples(s.first + n, s.volts[n:], s.sync_volts[n:], s.firmware_t_s[n:], s.true_flow_lpm[n:],
-                      s.sensor_lpm[n:])
+    return DaqSamples(s.first + n, *(getattr(s, name)[n:] for name in FIELDS))

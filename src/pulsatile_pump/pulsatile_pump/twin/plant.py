@@ -59,6 +59,14 @@ class TwinPlant:
         return (np.interp(position, grid, self.true_lpm, left=self._rest),
                 np.interp(position, grid, self.sensor_lpm, left=self._rest))
 
+    def duty_at(self, cycles: np.ndarray) -> np.ndarray:
+        """The pin's duty (signed fraction) in the cell each firmware cycle falls in."""
+        index = (np.asarray(cycles) // CELL_CYCLES).astype(np.int64) - self.first_kept
+        inside = (index >= 0) & (index < self.duty.size)
+        out = np.zeros(index.shape)
+        out[inside] = self.duty[index[inside]]
+        return out
+
     @property
     def known_cycles(self) -> int:
         """Flow is known up to (the start of) the last computed cell."""

@@ -14,7 +14,7 @@ arrive as b"DAQB" + <first index u64, n u32> + n float64 flow volts + n float64 
 (little-endian); `STOP`; fault hooks `GAP <samples>`, `MASK_SYNC <pulses>`, `RESET` (the MCU,
 as DTR or the watchdog would); `STATUS` answers one JSON line. What the reader got is logged
 sample by sample in DIR/truth.f64: rows of (DAQ index, firmware time s, true flow l/min,
-sensor output l/min before noise, measured volts), float64.
+sensor output l/min before noise, measured volts, the SSR pin's duty), float64.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from .plant import TwinPlant
 
 BLOCK_MAGIC = b"DAQB"
 BLOCK_HEADER = struct.Struct("<4sQI")
-TRUTH_COLUMNS = ("daq_index", "firmware_t_s", "true_flow_lpm", "sensor_lpm", "volts")
+TRUTH_COLUMNS = ("daq_index", "firmware_t_s", "true_flow_lpm", "sensor_lpm", "volts", "duty")
 BATCH_S = 0.005
 """Wall time between the loop's passes: ~5 cells per plant step instead of one (CPU), far below
 the DAQ's block time (50 ms) and with the pipe (64 kB, ~2 s of stream) never full."""
@@ -185,7 +185,7 @@ class TwinServer:
             reader.outbox += _encode(block)
             self.truth.write(np.column_stack([
                 np.arange(block.first, block.first + block.volts.size, dtype=float), block.firmware_t_s,
-                block.true_flow_lpm, block.sensor_lpm, block.volts]).astype("<f8").tobytes())
+                block.true_flow_lpm, block.sensor_lpm, block.volts, block.duty]).astype("<f8").tobytes())
         self.truth.flush()
 
     # -- clients --------------------------------------------------------------------------
