@@ -13,6 +13,7 @@ firmware-clock events, sync input unused): how far its cuts are off. And how fas
 ran against real time. Writes bench/results/twin.json.
 
     ROS_DOMAIN_ID=160 python bench/twin.py [--periods 600] [--cases 0,-5000,-50,50,5000]
+        [--other-wiring-periods 8] [--no-identify] [--results twin.json]
 """
 
 from __future__ import annotations
@@ -169,6 +170,7 @@ def main() -> int:
     parser.add_argument("--cases", default="0,-5000,-50,50,5000", help="firmware clock errors, ppm")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--other-wiring-periods", type=int, default=8)
+    parser.add_argument("--results", default="twin.json", help="file under bench/results/")
     parser.add_argument("--identify", action=argparse.BooleanOptionalAction, default=True,
                         help="the identification programme through the firmware")
     args = parser.parse_args()
@@ -208,7 +210,7 @@ def main() -> int:
            "core_runner": {"measured_mean_pct_from_5": core_from_5, "true_mean_pct_from_5": core_true_from_5,
                            **core},
            "runs": runs, "firmware_clock_wiring": other, "identification": identification}
-    (RESULTS / "twin.json").write_text(json.dumps(out, indent=1))
+    (RESULTS / args.results).write_text(json.dumps(out, indent=1))
     return 0
 
 

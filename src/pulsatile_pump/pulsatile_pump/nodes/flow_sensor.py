@@ -12,7 +12,8 @@ install), activate starts acquisition, deactivate stops it, cleanup releases the
 `autostart` the node configures and activates itself; a failed configure ends the process.
 
 `source: sim` reads the simulated rig's analog output (sim_pump with `analog_output: true`
-publishes its sensor volts and sync pulse on `sim/analog`) through the same code path.
+publishes its sensor volts and sync pulse on `sim/analog`) through the same code path;
+`source: twin` the digital twin's simulated DAQ (twin.daq_source, docs/twin.md), likewise.
 """
 
 from __future__ import annotations
