@@ -12,7 +12,8 @@ install), activate starts acquisition, deactivate stops it, cleanup releases the
 `autostart` the node configures and activates itself; a failed configure ends the process.
 
 `source: sim` reads the simulated rig's analog output (sim_pump with `analog_output: true`
-publishes its sensor volts and sync pulse on `sim/analog`) through the same code path.
+publishes its sensor volts and sync pulse on `sim/analog`) through the same code path;
+`source: twin` the digital twin's simulated DAQ (twin.daq_source, docs/twin.md), likewise.
 
 `sensor.cutoff_hz` is the Transonic's output filter setting (10, 40, 100 or 160 Hz, nothing
 else: core.sensor.TRANSONIC_FILTER_SETTINGS_HZ), `sensor.order` its order and `sensor.delay_s`
@@ -49,10 +50,11 @@ SPECS = [
     ParamSpec(
         "source",
         "daq",
-        "daq (NI-DAQmx) or sim (sim_pump's analog output)",
-        choices=("daq", "sim"),
+        "daq (NI-DAQmx), sim (sim_pump's analog output) or twin (the twin's DAQ, docs/twin.md)",
+        choices=("daq", "sim", "twin"),
         read_only=True,
     ),
+    ParamSpec("twin_socket", "", "source twin: the twin's DAQ socket (<workdir>/daq.sock)", read_only=True),
     ParamSpec("device_channel", "Dev1/ai0", "DAQ analog input of the Transonic flow output", read_only=True),
     ParamSpec(
         "sync_channel",
@@ -247,6 +249,16 @@ class FlowSensor(LifecycleNode):
         if values["source"] == "sim":
             self.source = SimSource(self, values)
             return TransitionCallbackReturn.SUCCESS
+        if values["source"] == "twin":
+            from ..twin.daq_source import TwinDaqSource
+
+            try:
+                self.source = TwinDaqSource(values)
+            except OSError as exc:
+                self.last_error = f"twin DAQ at {values['twin_socket']!r}: {exc} (start the twin first)"
+                self.get_logger().error(self.last_error)
+                return TransitionCallbackReturn.FAILURE
+            return TransitionCallbackReturn.SUCCESS
         try:
             import nidaqmx.errors
         except ImportError:
@@ -311,6 +323,7 @@ class FlowSensor(LifecycleNode):
                 if block is None:
                     continue
                 volts, sync = block
+                self.samples = getattr(self.source, "first_sample", self.samples)  # after an overrun
                 times = (self.samples + np.arange(volts.size)) / rate  # the DAQ sample clock
                 flow_lpm = volts_to_lpm(volts, self.params["scale_lpm_per_volt"], self.params["offset_lpm"])
                 if sync is not None:
