@@ -8,11 +8,20 @@ small chunks, flushed every `flush_period_s`, so a SIGKILL loses at most that mu
 stop (SIGINT/SIGTERM, or the node's close()) finishes the file and the metadata.yaml.
 The run's parameters (the files in `run_files`: model, waveform, rig) and the software
 version go into the bag's custom_data and an MCAP metadata record `pulsatile_pump`.
+
+Nothing lost under load: a lockstep sim_pump runs as fast as the CPU allows, and a reliable
+keep-last queue of depth D drops the oldest message once D are waiting. So after writing
+`flow` the recorder acknowledges on `recorded` (at most every `ack_interval_s` of sample time,
+and on every flush) the sample time it has written up to, with its own random `recorder_id`;
+the lockstep pump stays within its `recorder_window_s` of the slowest acknowledgement (see
+sim_pump), so never more than that window is waiting in any queue. A real rig does not wait:
+there the reader queue (`reader_depth` messages per topic) is what absorbs a slow disk.
 """
 
 from __future__ import annotations
 
 import contextlib
+import random
 import time
 from pathlib import Path
 from typing import Any
@@ -68,14 +77,14 @@ SPECS = [
     ParamSpec(
         "run_files", [""], "files stored in the bag (model, waveform, rig parameter files)", read_only=True
     ),
+    ParamSpec("reader_depth", 10000, "messages the reader queue holds per topic (10 000 = 8 min of flow "
+              "blocks at real time)", 10, 1_000_000, read_only=True),
+    ParamSpec("ack_interval_s", 0.05, "sample seconds of flow between acknowledgements on `recorded`, s",
+              0.001, 10.0, read_only=True),
 ]
 
 
-READER_DEPTH = 10000
-"""Messages the recorder's reader queue holds per topic (8 min of flow blocks at real time)."""
-
-
-def _reader_qos(offered: QoSProfile) -> QoSProfile:
+def _reader_qos(offered: QoSProfile, depth: int) -> QoSProfile:
     """The recorder's reader QoS: reliable and deep, so a burst (lockstep runs many times faster
     than real time) waits in the reader's queue instead of pushing out older samples.
 
@@ -86,7 +95,7 @@ def _reader_qos(offered: QoSProfile) -> QoSProfile:
         history=HistoryPolicy.KEEP_LAST,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=offered.durability,
-        depth=max(int(offered.depth), READER_DEPTH)
+        depth=max(int(offered.depth), depth)
         if offered.durability != DurabilityPolicy.TRANSIENT_LOCAL
         else offered.depth,
     )
@@ -123,7 +132,11 @@ class BagRecorder(Node):
         self.flow_gaps = 0
         self.flow_missing_samples = 0
         self._last_flow_t: float | None = None
+        self.recorder_id = random.getrandbits(48)  # exact in a float64 on the wire
+        self._written_until_s: float | None = None
+        self._acked_until_s: float | None = None
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
+        self.ack_pub = self.create_publisher(Float64MultiArray, ri.RECORDED, ri.EVENT_QOS)
         for relative in self.params["topics"]:
             msg_type, qos = TOPICS[relative]
             self._subscribe(relative, msg_type, qos)
@@ -147,7 +160,8 @@ class BagRecorder(Node):
         def on_message(data: bytes) -> None:
             self._record(holder["info"], relative, msg_type, data)
 
-        sub = self.create_subscription(msg_type, relative, on_message, _reader_qos(qos), raw=True)
+        reader_qos = _reader_qos(qos, int(self.params["reader_depth"]))
+        sub = self.create_subscription(msg_type, relative, on_message, reader_qos, raw=True)
         offered = qos_profile_dict(
             qos.reliability == ReliabilityPolicy.RELIABLE,
             qos.durability == DurabilityPolicy.TRANSIENT_LOCAL,
@@ -166,6 +180,20 @@ class BagRecorder(Node):
             self._flush()
         if relative == ri.FLOW:
             self._check_flow(deserialize_message(data, msg_type))
+            interval = float(self.params["ack_interval_s"])
+            if self._acked_until_s is None or self._written_until_s - self._acked_until_s >= interval:
+                self._acknowledge()
+
+    def _acknowledge(self) -> None:
+        """Tell a lockstep pump how far the flow is written (its back-pressure, module docstring)."""
+        if self._written_until_s is None or self._written_until_s == self._acked_until_s:
+            return
+        self._acked_until_s = self._written_until_s
+        self.ack_pub.publish(ri.pack_labelled({
+            "recorder_id": float(self.recorder_id),
+            "sample_time_s": self._written_until_s,
+            "flow_samples": float(self.flow_samples),
+        }))
 
     def _check_flow(self, msg: Float64MultiArray) -> None:
         """Count samples and gaps on the sample clock (a gap = a step over 1.5 sample intervals)."""
@@ -184,6 +212,7 @@ class BagRecorder(Node):
                 self.flow_gaps += 1
                 self.flow_missing_samples += round(jump / dt) - 1
         self._last_flow_t = float(t[-1])
+        self._written_until_s = float(t[-1]) + (dt or 0.0)  # the block covers up to its next sample
 
     def _flush(self) -> None:
         self._last_flush = time.monotonic()
@@ -192,6 +221,7 @@ class BagRecorder(Node):
                 self.writer.flush()
             except OSError as exc:
                 self._fail(exc)
+            self._acknowledge()  # also what came since the last interval
 
     def _fail(self, exc: OSError) -> None:
         """Disk full (or any write error): stop recording cleanly and end the node with a reason.

@@ -12,6 +12,18 @@ Modes (`mode` parameter):
             however the OS schedules the processes. It drives `/clock`. Idle time is paused.
   realtime  blocks go out when the wall clock reaches their last sample, like the DAQ.
 The simulation runs in its own thread; the executor thread only receives.
+
+Back-pressure from the recorder (lockstep, `wait_for_recorder`): a reliable keep-last reader
+or writer with history depth D loses nothing as long as no more than D messages of a topic
+are unacknowledged; a lockstep pump that runs far ahead of a loaded recorder breaks that
+(measured: 2 200 of 1.8 million samples lost at 16x). So the recorder acknowledges on
+`recorded` the sample time up to which it has written `flow`, and the pump publishes a block
+ending at t only once every acknowledging recorder is within `recorder_window_s` of t (the
+slowest one counts). The window in blocks must stay below the stream depth; the parameter
+check refuses a window that would not. A recorder silent for `update_timeout_s` while the
+pump waits is counted in `recorder_timeouts` and not waited for again until it acknowledges
+again (a killed recorder stalls the pump once, not forever). A real rig cannot wait: in
+realtime mode only the recorder's deep reader queue protects the samples.
 """
 
 from __future__ import annotations
@@ -97,7 +109,15 @@ SPECS = [
     ParamSpec(
         "free_run_speed", 10.0, "lockstep: speed of play-once and duty_command, x real time", 0.01, 1e4
     ),
+    ParamSpec("wait_for_recorder", True, "lockstep: stay within recorder_window_s of the slowest "
+              "recorder acknowledging on `recorded`"),
+    ParamSpec("recorder_window_s", 0.5, "lockstep: sample seconds the pump may run ahead of the "
+              "recorder's acknowledgement, s", 0.001, 60.0),
 ]
+
+RECORDER_WINDOW_MAX_BLOCKS = ri.STREAM_QOS.depth // 2
+"""Most blocks the pump may run ahead of the recorder: half the stream depth, the other half
+covers the recorder's acknowledgement interval and the messages in flight."""
 
 
 def plant_and_rig_specs() -> list[ParamSpec]:
@@ -132,6 +152,10 @@ class SimPump(Node):
         self.tables_received = 0
         self.offsets_received = 0
         self.acks: dict[int, tuple[int, int]] = {}
+        self.recorder_acks: dict[int, float] = {}  # recorder id -> sample time it has written up to, s
+        self.recorder_lost = False  # a recorder went silent while the pump waited: wait on its next ack
+        self.recorder_timeouts = 0
+        self.first_sample_time_s: float | None = None
         self.last_table_number = 0  # the sender's number of the newest duty table (ri.pack_table)
         self.numbered_tables = True  # cleared once an unnumbered table comes (counts then)
         self._boundary_wall: dict[int, float] = {}  # period -> wall time its last sample went out
@@ -159,6 +183,7 @@ class SimPump(Node):
         self.create_subscription(Float64, ri.DUTY_COMMAND, self._on_command, ri.COMMAND_QOS)
         self.create_subscription(Float64MultiArray, ri.PLAY_ONCE_TABLE, self._on_play_once, ri.LATCHED_QOS)
         self.create_subscription(Float64MultiArray, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
+        self.create_subscription(Float64MultiArray, ri.RECORDED, self._on_recorded, ri.EVENT_QOS)
         self.create_service(Trigger, ri.STOP_SERVICE, self._on_stop)
         self.create_service(Trigger, ri.RESUME_SERVICE, self._on_resume)
         # status goes out from the simulation thread (every wall second): measured here, the
@@ -178,6 +203,15 @@ class SimPump(Node):
 
     def _check(self, candidate: dict[str, Any]) -> None:
         self._build_rig(candidate)
+        rate_hz = float(candidate.get("rig.sample_rate_hz", RigConfig().sample_rate_hz))
+        blocks = float(candidate["recorder_window_s"]) * rate_hz / int(candidate["block_size"])
+        if blocks > RECORDER_WINDOW_MAX_BLOCKS:
+            longest = RECORDER_WINDOW_MAX_BLOCKS * int(candidate["block_size"]) / rate_hz
+            raise ValueError(
+                f"recorder_window_s: {candidate['recorder_window_s']} s is {blocks:.0f} blocks of "
+                f"{candidate['block_size']} samples; allowed (0, {longest:g}] s (at most "
+                f"{RECORDER_WINDOW_MAX_BLOCKS} blocks, half the stream queue depth)"
+            )
 
     # -- subscriptions (executor thread) ------------------------------------------------------
 
@@ -255,10 +289,59 @@ class SimPump(Node):
         with self._cond:
             index = int(metrics.get("period_index", -1))
             self.acks[index] = (int(metrics.get("table_sequence", 0)), int(metrics.get("offset_sequence", 0)))
+            for old in [k for k in self.acks if k < index - 100]:  # a days-long run: memory stays flat
+                del self.acks[old]
             sent = self._boundary_wall.pop(index, None)
             if sent is not None:  # period end -> its update here, in either mode
                 self.latencies_s.append(time.monotonic() - sent)
             self._cond.notify_all()
+
+    def _on_recorded(self, msg: Float64MultiArray) -> None:
+        """A recorder's acknowledgement: it has written flow up to `sample_time_s`."""
+        try:
+            ack = ri.unpack_labelled(msg)
+            recorder, written_s = int(ack["recorder_id"]), float(ack["sample_time_s"])
+        except (KeyError, ValueError):
+            return
+        with self._cond:
+            self.recorder_acks[recorder] = max(written_s, self.recorder_acks.get(recorder, written_s))
+            self.recorder_lost = False
+            self._cond.notify_all()
+
+    def _recorder_caught_up(self, block_end_s: float) -> bool:
+        """Lock held: may a block ending at block_end_s go out (see module docstring)?"""
+        if self.recorder_acks:
+            slowest = min(self.recorder_acks.values())
+        elif self.recorder_lost or self.count_publishers(ri.RECORDED) == 0:
+            return True
+        else:  # a recorder is up but has not acknowledged yet: the window counts from the first sample
+            slowest = self.first_sample_time_s if self.first_sample_time_s is not None else block_end_s
+        return block_end_s - slowest <= float(self.params["recorder_window_s"]) + 0.5 / self.rate_hz
+
+    def _recorder_lag_s(self) -> float | None:
+        """Sample seconds between the pump and the slowest recorder (status)."""
+        acks = list(self.recorder_acks.values())
+        return self.rig.time_s - min(acks) if acks else None
+
+    def _wait_for_recorder(self, block_end_s: float) -> None:
+        """Lockstep back-pressure: wait until the slowest recorder is within the window."""
+        if not (self._lockstep() and self.params["wait_for_recorder"]):
+            return
+        with self._cond:
+            if self.first_sample_time_s is None:
+                self.first_sample_time_s = block_end_s - float(self.params["block_size"]) / self.rate_hz
+            ready = self._cond.wait_for(
+                lambda: self._stop_thread.is_set() or self._recorder_caught_up(block_end_s),
+                float(self.params["update_timeout_s"]),
+            )
+            if not ready:
+                self.recorder_timeouts += 1
+                self.recorder_acks.clear()
+                self.recorder_lost = True
+                self._error(
+                    f"lockstep: no recorder acknowledgement within {self.params['update_timeout_s']} s "
+                    f"(recorder behind or gone); playing on without waiting until it acknowledges again"
+                )
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._cond:
@@ -357,6 +440,7 @@ class SimPump(Node):
                     if self.state == "once" and self.once is not None and self.position >= self.once.size:
                         self.state, self.once, self.position = "idle", None, 0
                 self._pace(block.t_s[-1] + 1.0 / self.rate_hz)  # out once its last sample is taken
+                self._wait_for_recorder(block.t_s[-1] + 1.0 / self.rate_hz)
                 self._publish_block(block, starts)
                 self._status_tick()
                 if ends:
@@ -497,6 +581,8 @@ class SimPump(Node):
             "tables_received": self.tables_received,
             "offsets_received": self.offsets_received,
             "lockstep_timeouts": self.lockstep_timeouts,
+            "recorder_timeouts": self.recorder_timeouts,
+            "recorder_lag_s": self._recorder_lag_s(),
             "stop_latched": self.latched_stop.latched,
             "speed_x_real_time": self.rig.time_s / wall if wall > 0 else 0.0,
             "update_latency_mean_ms": float(1e3 * lat.mean()) if lat.size else None,
