@@ -1,9 +1,11 @@
 """Read a recorded run from a rosbag2 bag (MCAP or sqlite3) by the topic contract alone.
 
-rosbags' AnyReader with the ROS 2 Jazzy typestore does the reading; nothing from the nodes
-or the recorder is imported. A bag cut short by a crash (an MCAP file without its summary and
-footer, a directory without metadata.yaml) is read record by record with the `mcap` stream
-reader up to its last complete chunk, and the record says so.
+rosbags' AnyReader with the ROS 2 Jazzy typestore does the reading (a split bag: every file
+metadata.yaml lists); nothing from the nodes is imported, only the rosbag2 layout helpers of
+pulsatile_pump.bag (file order, the `rosbag2` metadata record). A bag cut short by a crash
+(an MCAP file without its summary and footer, a directory without metadata.yaml) is read record
+by record with the `mcap` stream reader up to its last complete chunk, and the record says so;
+its custom data then comes from the files' `rosbag2` record.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
 from rosbags.typesys import Stores, get_typestore
 
+from ..bag.mcap_bag import bag_files, bag_info_from_mcap
 from ..core.model import PumpModel
 from ..core.yaml_io import flatten
 from . import bag_format as bf
@@ -259,7 +262,7 @@ class _SalvageSource(_Source):
 def _open_source(path: Path) -> _Source:
     if not path.exists():
         raise BagFormatError(f"{path}: no such bag (a rosbag2 directory or an .mcap file)")
-    mcap_files = sorted(path.glob("*.mcap")) if path.is_dir() else ([path] if path.suffix == ".mcap" else [])
+    mcap_files = bag_files(path) if path.is_dir() else ([path] if path.suffix == ".mcap" else [])
     if path.is_dir() and not (path / "metadata.yaml").exists():
         if not mcap_files:
             raise BagFormatError(f"{path}: not a rosbag2 bag (no metadata.yaml and no .mcap file)")
@@ -337,13 +340,15 @@ def _concatenate(times: list[np.ndarray], values: list[np.ndarray]) -> tuple[np.
 
 
 def _custom_data(path: Path) -> dict[str, str]:
-    """metadata.yaml custom_data of a bag directory (empty when there is none)."""
+    """custom_data of a bag: metadata.yaml's, else the `rosbag2` record of its MCAP files."""
     meta = (path / "metadata.yaml") if path.is_dir() else path.with_name("metadata.yaml")
-    if not meta.exists():
-        return {}
     try:
-        info = yaml.safe_load(meta.read_text()).get("rosbag2_bagfile_information", {})
-    except (yaml.YAMLError, AttributeError):
+        if meta.exists():
+            info = yaml.safe_load(meta.read_text()).get("rosbag2_bagfile_information", {})
+        else:
+            files = bag_files(path) if path.is_dir() else [path]
+            info = next((i for i in map(bag_info_from_mcap, reversed(files)) if i), {})
+    except (yaml.YAMLError, AttributeError, OSError):
         return {}
     custom = info.get("custom_data") or {}
     return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}

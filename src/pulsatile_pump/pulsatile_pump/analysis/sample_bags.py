@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -37,6 +38,27 @@ EPOCH_NS = 1_767_225_600_000_000_000
 
 BLOCK_SAMPLES = 50
 """Samples per `flow` / `duty_applied` message: 20 blocks/s at 1 kHz, as the sensor nodes publish."""
+
+
+LATCHED_TOPICS = (bf.REFERENCE, bf.FEEDFORWARD_TABLE, bf.DUTY_TABLE, bf.DUTY_OFFSET, bf.MODEL, bf.PARAMETERS)
+"""Topics the contract publishes transient local (depth 1): a replay must latch them again."""
+
+
+def contract_qos(topic: str) -> Qos:
+    """The QoS the contract's publisher offers on a topic (docs/INTERFACE.md), as the bag records it."""
+    infinite = QosTime(9223372036, 854775807)
+    latched = topic in LATCHED_TOPICS
+    return Qos(
+        QosHistory.KEEP_LAST,
+        1 if latched else (50 if topic in (bf.PERIOD_START, bf.STATUS) else 100),
+        QosReliability.RELIABLE,
+        QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+        infinite,
+        infinite,
+        QosLiveliness.AUTOMATIC,
+        infinite,
+        False,
+    )
 
 
 class ContractBagWriter:
@@ -78,7 +100,9 @@ class ContractBagWriter:
         name = f"/{self.namespace}/{topic}" if self.namespace else f"/{topic}"
         msgtype = bf.TOPIC_TYPES[topic]
         if name not in self._connections:
-            self._connections[name] = self._writer.add_connection(name, msgtype, typestore=self.typestore)
+            self._connections[name] = self._writer.add_connection(
+                name, msgtype, typestore=self.typestore, offered_qos_profiles=[contract_qos(topic)]
+            )
         raw = self.typestore.serialize_cdr(message, msgtype)
         self._writer.write(self._connections[name], EPOCH_NS + round(log_time_s * 1e9), raw)
 

@@ -5,7 +5,9 @@ publisher latches, so the tables and the model are in the bag even when publishe
 recorder started), takes the serialized bytes as they come (no decode, except for `flow`,
 whose sample clock it checks for gaps), and writes them with pulsatile_pump.bag.BagWriter:
 small chunks, flushed every `flush_period_s`, so a SIGKILL loses at most that much; a clean
-stop (SIGINT/SIGTERM, or the node's close()) finishes the file and the metadata.yaml.
+stop (SIGINT/SIGTERM, or the node's close()) finishes the file and the metadata.yaml. Runs
+that last days split into files (`max_bagfile_duration_s`, `max_bagfile_size_bytes`, as
+rosbag2's options), so the writer's index, and the node's memory, stay those of one file.
 The run's parameters (the files in `run_files`: model, waveform, rig) and the software
 version go into the bag's custom_data and an MCAP metadata record `pulsatile_pump`.
 
@@ -77,6 +79,10 @@ SPECS = [
     ParamSpec(
         "run_files", [""], "files stored in the bag (model, waveform, rig parameter files)", read_only=True
     ),
+    ParamSpec("max_bagfile_duration_s", 0.0, "a new file starts once the current one spans more than this "
+              "(bag time, s; rosbag2's max_bagfile_duration); 0 = one file", 0.0, 1e9, read_only=True),
+    ParamSpec("max_bagfile_size_bytes", 0, "a new file starts once the current one holds more than this "
+              "(bytes; rosbag2's max_bagfile_size); 0 = no limit", 0, 2**62, read_only=True),
     ParamSpec("reader_depth", 10000, "messages the reader queue holds per topic (10 000 = 8 min of flow "
               "blocks at real time)", 10, 1_000_000, read_only=True),
     ParamSpec("ack_interval_s", 0.05, "sample seconds of flow between acknowledgements on `recorded`, s",
@@ -123,7 +129,12 @@ class BagRecorder(Node):
                     raise StartupError(f"bag_recorder: run_files entry {name!r} unreadable: {exc}") from None
         try:
             self.writer = BagWriter(
-                self.bag_path, int(self.params["chunk_size_bytes"]), self.params["compression"], custom
+                self.bag_path,
+                int(self.params["chunk_size_bytes"]),
+                self.params["compression"],
+                custom,
+                max_bagfile_duration_s=float(self.params["max_bagfile_duration_s"]),
+                max_bagfile_size_bytes=int(self.params["max_bagfile_size_bytes"]),
             )
         except (FileExistsError, OSError) as exc:
             raise StartupError(f"bag_recorder: {exc}") from None
@@ -167,7 +178,11 @@ class BagRecorder(Node):
             qos.durability == DurabilityPolicy.TRANSIENT_LOCAL,
             qos.depth,
         )
-        holder["info"] = self.writer.add_topic(sub.topic_name, _type_name(msg_type), offered)
+        # the type's RIHS01 hash as the middleware has it (what rosbag2 records): our own endpoint's
+        own = self.get_subscriptions_info_by_topic(sub.topic_name)
+        hashes = [str(e.topic_type_hash) for e in own]
+        type_hash = next((h for h in hashes if h.startswith("RIHS01_")), "")
+        holder["info"] = self.writer.add_topic(sub.topic_name, _type_name(msg_type), offered, type_hash)
 
     def _record(self, info, relative: str, msg_type: type, data: bytes) -> None:
         if self.writer.closed or self.fatal:
@@ -248,6 +263,7 @@ class BagRecorder(Node):
             "state": "closed" if self.writer.closed else "recording",
             "bag": str(self.bag_path),
             "messages": self.writer.message_count,
+            "bag_files": len(self.writer.files),
             "flow_samples": self.flow_samples,
             "flow_gaps": self.flow_gaps,
             "flow_missing_samples": self.flow_missing_samples,
