@@ -76,7 +76,8 @@ def test_split_by_duration_lists_every_file_and_every_reader_reads_them_all(tmp_
     assert _values(bag) == [float(i) for i in range(1000)]
     with AnyReader([bag], default_typestore=TYPESTORE) as reader:
         stream = [c for c in reader.connections if c.topic == "/value"]
-        values = [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages(connections=stream)]
+        messages = reader.messages(connections=stream)
+        values = [reader.deserialize(raw, c.msgtype).data for c, _, raw in messages]
     assert values == [float(i) for i in range(1000)]
 
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 from .bag_reader import ProgressCallback, read_run
 from .identification_view import analyse_identification
-from .periods import analyse_run
 from .report import Report, write_identification_report, write_run_report
+from .run_stream import is_periodic, stream_run
 
 
 def analyse_bag(
@@ -23,9 +23,12 @@ def analyse_bag(
     namespace: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> Report:
-    """Read, score and report a run (periodic or identification); raises BagFormatError on a bad bag."""
-    record = read_run(bag, progress=progress, namespace=namespace)
-    if record.kind == "identification":
+    """Read, score and report a run (periodic or identification); raises BagFormatError on a bad bag.
+
+    A periodic run is scored as its bag streams (every file of a split bag), in memory
+    independent of its length."""
+    if not is_periodic(bag, namespace):
+        record = read_run(bag, progress=progress, namespace=namespace)
         return write_identification_report(analyse_identification(record), Path(out))
-    other = analyse_run(read_run(compare, namespace=namespace), last_n) if compare is not None else None
-    return write_run_report(analyse_run(record, last_n), Path(out), other)
+    other = stream_run(compare, last_n, namespace=namespace) if compare is not None else None
+    return write_run_report(stream_run(bag, last_n, progress, namespace), Path(out), other)

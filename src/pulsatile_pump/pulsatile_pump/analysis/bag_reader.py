@@ -1,7 +1,8 @@
 """Read a recorded run from a rosbag2 bag (MCAP or sqlite3) by the topic contract alone.
 
-rosbags' AnyReader with the ROS 2 Jazzy typestore does the reading (a split bag: every file
-metadata.yaml lists); nothing from the nodes is imported, only the rosbag2 layout helpers of
+MCAP bags are read with the `mcap` reader one chunk at a time (a split bag: every file, merged
+by log time), others with rosbags' AnyReader; messages are decoded with the rosbags ROS 2
+Jazzy typestore. Nothing from the nodes is imported, only the rosbag2 layout helpers of
 pulsatile_pump.bag (file order, the `rosbag2` metadata record). A bag cut short by a crash
 (an MCAP file without its summary and footer, a directory without metadata.yaml) is read record
 by record with the `mcap` stream reader up to its last complete chunk, and the record says so;
@@ -10,6 +11,8 @@ its custom data then comes from the files' `rosbag2` record.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import json
 import struct
 from collections.abc import Callable, Iterator
@@ -20,6 +23,7 @@ from typing import Any
 import numpy as np
 import yaml
 from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader, AnyReaderError
@@ -210,6 +214,52 @@ class _AnyReaderSource(_Source):
             self.reader.close()
 
 
+class _McapSource(_Source):
+    """A complete MCAP bag (every file) through the `mcap` reader, one chunk at a time.
+
+    rosbags' reader indexes every message of a file when it opens it (about 170 bytes each:
+    600 MB for a day of this rig); the `mcap` reader keeps only the chunk index.
+    """
+
+    def __init__(self, files: list[Path]):
+        self.files = files
+        topics: dict[str, str] = {}
+        counts: dict[str, int] = {}
+        spans: list[tuple[int, int]] = []
+        for path in files:
+            with path.open("rb") as handle:
+                summary = make_reader(handle).get_summary()
+            if summary is None:
+                raise ValueError(f"{path.name} has no summary (the recording did not close)")
+            if summary.statistics is not None and summary.statistics.message_count:
+                spans.append((summary.statistics.message_start_time, summary.statistics.message_end_time))
+            for channel in summary.channels.values():
+                schema = summary.schemas.get(channel.schema_id)
+                topics[channel.topic] = schema.name if schema is not None else ""
+                per_channel = summary.statistics.channel_message_counts if summary.statistics else {}
+                counts[channel.topic] = counts.get(channel.topic, 0) + per_channel.get(channel.id, 0)
+        super().__init__(topics, counts)
+        # split files follow one another in time: read them one after the other (one index in
+        # memory); files that overlap (written by hand) are merged by log time
+        self.sequential = all(a[1] <= b[0] for a, b in itertools.pairwise(spans))
+
+    def messages(self, wanted: set[str], progress: ProgressCallback | None) -> Iterator[_RawMessage]:
+        total = max(sum(n for t, n in self.counts.items() if t in wanted), 1)
+        step = max(total // 100, 1)
+        streams = [self._file_messages(path, n, wanted) for n, path in enumerate(self.files)]
+        merged = itertools.chain(*streams) if self.sequential else heapq.merge(*streams)
+        for done, (log_time, _n, topic, data) in enumerate(merged, 1):
+            if progress is not None and done % step == 0:
+                progress(min(done / total, 1.0))
+            yield _RawMessage(topic, self.topics[topic], log_time, data)
+
+    @staticmethod
+    def _file_messages(path: Path, number: int, wanted: set[str]) -> Iterator[tuple[int, int, str, bytes]]:
+        with path.open("rb") as handle:
+            for _schema, channel, message in make_reader(handle).iter_messages(topics=wanted):
+                yield message.log_time, number, channel.topic, message.data
+
+
 class _SalvageSource(_Source):
     """MCAP files read record by record; stops cleanly at a record cut short by a crash."""
 
@@ -267,12 +317,26 @@ def _open_source(path: Path) -> _Source:
         if not mcap_files:
             raise BagFormatError(f"{path}: not a rosbag2 bag (no metadata.yaml and no .mcap file)")
         return _SalvageSource(mcap_files, "no metadata.yaml: the recording did not close")
+    if mcap_files and (path.is_file() or _storage(path) == "mcap"):
+        try:
+            return _McapSource(mcap_files)
+        except (McapError, ValueError, struct.error, EOFError):
+            pass  # not closed cleanly: rosbags, else record by record
     try:
         return _AnyReaderSource(path)
     except (ReaderError, AnyReaderError, FileNotFoundError, KeyError, ValueError) as exc:
         if mcap_files:
             return _SalvageSource(mcap_files, f"rosbags could not open it: {exc}")
         raise BagFormatError(f"{path}: not a readable rosbag2 bag ({exc})") from exc
+
+
+def _storage(path: Path) -> str:
+    """metadata.yaml's storage_identifier ('mcap', 'sqlite3'; '' when unreadable)."""
+    try:
+        info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        return str(info.get("storage_identifier", ""))
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return ""
 
 
 # -- decoding -----------------------------------------------------------------------------
@@ -382,10 +446,70 @@ def _parameters_from_custom_data(custom: dict[str, str]) -> dict[str, Any]:
     return params
 
 
-def read_run(
-    path: str | Path, progress: ProgressCallback | None = None, namespace: str | None = None
-) -> RunRecord:
-    """Read a recorded run; raises BagFormatError naming what is missing or malformed."""
+@dataclass
+class RunStream:
+    """A bag opened for reading in log-time order: what is known before the messages (topics,
+    namespace, custom data and the parameters stored in it) and the decoded messages one by one.
+
+    `messages()` yields (relative topic, log time ns, value): `flow` (time s, l/min), and
+    `duty_applied` (time s, duty) as arrays; `period_start` a PeriodStart; `reference` in
+    l/min; tables as arrays; `duty_offset` a float; `period_metrics` a dict; `status` the
+    parsed JSON; `model` the text; `parameters` a dict. A consumer keeps what it needs, so a
+    days-long bag is read with the memory of the consumer, not of the bag.
+    """
+
+    record: RunRecord
+    source: _Source
+    wanted: dict[str, str]
+
+    def messages(self, progress: ProgressCallback | None = None) -> Iterator[tuple[str, int, Any]]:
+        typestore = get_typestore(Stores.ROS2_JAZZY)
+        counters: dict[str, int] = {}
+        for raw in self.source.messages(set(self.wanted), progress):
+            name = self.wanted[raw.topic]
+            number = counters[name] = counters.get(name, 0) + 1
+            value = _decode(name, typestore.deserialize_cdr(raw.data, raw.msgtype), number, raw.log_time_ns)
+            if value is not None:
+                yield name, raw.log_time_ns, value
+        if progress is not None:
+            progress(1.0)
+
+
+def _decode(name: str, msg: Any, number: int, stamp: int) -> Any:
+    """One message's value by the contract (RunStream.messages)."""
+    if name == bf.FLOW:
+        t, q = _sample_block(msg, name, number)
+        return t, q * bf.LPM_PER_M3S
+    if name == bf.DUTY_APPLIED:
+        return _sample_block(msg, name, number)
+    if name == bf.PERIOD_START:
+        data = np.asarray(msg.data, dtype=float)
+        if data.size != 2:
+            raise BagFormatError(f"`period_start` message {number}: {data.size} values, expected 2")
+        return PeriodStart(round(data[0]), float(data[1]), stamp)
+    if name == bf.REFERENCE:
+        return np.asarray(msg.data, float) * bf.LPM_PER_M3S
+    if name in (bf.FEEDFORWARD_TABLE, bf.DUTY_TABLE):
+        return np.asarray(msg.data, float).copy()
+    if name == bf.DUTY_OFFSET:
+        return float(msg.data)
+    if name == bf.PERIOD_METRICS:
+        return _labelled(msg)
+    if name == bf.MODEL:
+        return msg.data
+    if name == bf.STATUS:
+        try:
+            return json.loads(msg.data)
+        except json.JSONDecodeError:
+            return msg.data
+    if name == bf.PARAMETERS:
+        loaded = yaml.safe_load(msg.data)
+        return loaded if isinstance(loaded, dict) else None
+    return None
+
+
+def open_run(path: str | Path, namespace: str | None = None) -> RunStream:
+    """Open a recorded run for reading; raises BagFormatError naming what is missing or malformed."""
     path = Path(path)
     source = _open_source(path)
     if source.truncated and not source.topics:
@@ -412,64 +536,55 @@ def read_run(
             f"{path}: neither a periodic run (missing `period_start` and `reference`) nor an "
             f"identification run (missing `duty_applied`); found: {sorted(present)}"
         )
-    typestore = get_typestore(Stores.ROS2_JAZZY)
-    flow_t: list[np.ndarray] = []
-    flow_v: list[np.ndarray] = []
-    duty_t: list[np.ndarray] = []
-    duty_v: list[np.ndarray] = []
     record = RunRecord(path, ns, {wanted[t]: source.topics[t] for t in wanted}, *(np.zeros(0),) * 4)
-    counters: dict[str, int] = {}
-    for raw in source.messages(set(wanted), progress):
-        name = wanted[raw.topic]
-        number = counters[name] = counters.get(name, 0) + 1
-        msg = typestore.deserialize_cdr(raw.data, raw.msgtype)
-        stamp = raw.log_time_ns
-        if name == bf.FLOW:
-            t, q = _sample_block(msg, name, number)
-            flow_t.append(t)
-            flow_v.append(q * bf.LPM_PER_M3S)
-        elif name == bf.DUTY_APPLIED:
-            t, d = _sample_block(msg, name, number)
-            duty_t.append(t)
-            duty_v.append(d)
-        elif name == bf.PERIOD_START:
-            data = np.asarray(msg.data, dtype=float)
-            if data.size != 2:
-                raise BagFormatError(f"`period_start` message {number}: {data.size} values, expected 2")
-            record.period_starts.append(PeriodStart(round(data[0]), float(data[1]), stamp))
-        elif name == bf.REFERENCE:
-            record.references_lpm.append(Stamped(stamp, np.asarray(msg.data, float) * bf.LPM_PER_M3S))
-        elif name == bf.FEEDFORWARD_TABLE:
-            record.feedforward_tables.append(Stamped(stamp, np.asarray(msg.data, float).copy()))
-        elif name == bf.DUTY_TABLE:
-            record.duty_tables.append(Stamped(stamp, np.asarray(msg.data, float).copy()))
-        elif name == bf.DUTY_OFFSET:
-            record.duty_offsets.append(Stamped(stamp, float(msg.data)))
-        elif name == bf.PERIOD_METRICS:
-            record.period_metrics.append(Stamped(stamp, _labelled(msg)))
-        elif name == bf.MODEL:
-            record.models.append(Stamped(stamp, msg.data))
-        elif name == bf.STATUS:
-            try:
-                record.status.append(Stamped(stamp, json.loads(msg.data)))
-            except json.JSONDecodeError:
-                record.status.append(Stamped(stamp, msg.data))
-        elif name == bf.PARAMETERS:
-            loaded = yaml.safe_load(msg.data)
-            if isinstance(loaded, dict):
-                record.parameters.update(loaded)
-    if progress is not None:
-        progress(1.0)
-    record.flow_t_s, record.flow_lpm = _concatenate(flow_t, flow_v)
-    record.duty_t_s, record.duty = _concatenate(duty_t, duty_v)
-    record.period_starts.sort(key=lambda p: (p.start_time_s, p.index))
     record.custom_data = _custom_data(path)
-    for key, value in _parameters_from_custom_data(record.custom_data).items():
-        record.parameters.setdefault(key, value)
+    record.parameters.update(_parameters_from_custom_data(record.custom_data))
     record.truncated = source.truncated
     record.notes = list(source.notes)
+    return RunStream(record, source, wanted)
+
+
+_SERIES = {
+    bf.REFERENCE: "references_lpm",
+    bf.FEEDFORWARD_TABLE: "feedforward_tables",
+    bf.DUTY_TABLE: "duty_tables",
+    bf.DUTY_OFFSET: "duty_offsets",
+    bf.PERIOD_METRICS: "period_metrics",
+    bf.MODEL: "models",
+    bf.STATUS: "status",
+}
+"""Topics kept as time series of stamped values in a RunRecord (attribute names)."""
+
+
+def read_run(
+    path: str | Path, progress: ProgressCallback | None = None, namespace: str | None = None
+) -> RunRecord:
+    """Read a whole recorded run into memory (for a days-long one see analysis.run_stream)."""
+    stream = open_run(path, namespace)
+    record = stream.record
+    stored = dict(record.parameters)
+    record.parameters = {}
+    samples: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {
+        bf.FLOW: ([], []),
+        bf.DUTY_APPLIED: ([], []),
+    }
+    for name, stamp, value in stream.messages(progress):
+        if name in samples:
+            samples[name][0].append(value[0])
+            samples[name][1].append(value[1])
+        elif name == bf.PERIOD_START:
+            record.period_starts.append(value)
+        elif name == bf.PARAMETERS:
+            record.parameters.update(value)
+        else:
+            getattr(record, _SERIES[name]).append(Stamped(stamp, value))
+    record.flow_t_s, record.flow_lpm = _concatenate(*samples[bf.FLOW])
+    record.duty_t_s, record.duty = _concatenate(*samples[bf.DUTY_APPLIED])
+    record.period_starts.sort(key=lambda p: (p.start_time_s, p.index))
+    for key, value in stored.items():
+        record.parameters.setdefault(key, value)
     if record.flow_t_s.size == 0:
         raise BagFormatError(
-            f"{path}: the `flow` topic has no samples" + (" before the cut" if source.truncated else "")
+            f"{path}: the `flow` topic has no samples" + (" before the cut" if record.truncated else "")
         )
     return record

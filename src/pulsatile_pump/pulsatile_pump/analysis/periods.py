@@ -8,6 +8,7 @@ end systole and end diastole, and how much of the period the duty spent at its l
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -15,7 +16,7 @@ import numpy as np
 from ..core.metrics import period_error, periodic_zero_phase_lowpass
 from ..core.model import Actuator, PumpModel
 from ..core.period_check import assemble_period, fill_missing
-from .bag_reader import BagFormatError, RunRecord
+from .bag_reader import BagFormatError, PeriodStart, RunRecord
 
 PERIOD_LENGTH_TOLERANCE = 0.01
 """A period missing up to 1 % of its samples (dropped blocks) is filled periodically for the
@@ -203,61 +204,107 @@ def _window(t: np.ndarray, start: float, stop: float, half_dt: float) -> slice:
     return slice(int(np.searchsorted(t, start - half_dt)), int(np.searchsorted(t, stop - half_dt)))
 
 
+@dataclass(frozen=True)
+class InForce:
+    """What the rig was given for a period: the values recorded up to its start event."""
+
+    reference_lpm: np.ndarray
+    duty_table: np.ndarray | None
+    duty_offset: float | None
+    feedforward: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class PeriodGrid:
+    """The sample grid of a run's periods: flow rate (Hz), period (s) and samples per period."""
+
+    rate_hz: float
+    period_s: float
+    samples: int
+
+
+def period_grid(record: RunRecord, rate_hz: float) -> PeriodGrid:
+    """The grid from the first reference and the table rate (parameters, else the event spacing)."""
+    first_reference = record.references_lpm[0].value
+    period_s = first_reference.size / table_rate_hz(record, first_reference.size)
+    return PeriodGrid(rate_hz, period_s, round(period_s * rate_hz))
+
+
+def cut_period(
+    event: PeriodStart,
+    stop_s: float,
+    flow: tuple[np.ndarray, np.ndarray],
+    duty: tuple[np.ndarray, np.ndarray],
+    grid: PeriodGrid,
+    in_force: InForce,
+    last: bool = False,
+) -> Period | str | None:
+    """One period from sorted flow and duty samples: a Period, a note why it is left out, or
+    None for the closing event of a run (`last`, no samples after it)."""
+    fs, expected = grid.rate_hz, grid.samples
+    half_dt = 0.5 / fs
+    window = _window(flow[0], event.start_time_s, stop_s, half_dt)
+    if window.stop == window.start and last:
+        return None
+    assembled = assemble_period(flow[0][window], flow[1][window], event.start_time_s, expected, fs)
+    if assembled.missing > PERIOD_LENGTH_TOLERANCE * expected:
+        return f"period {event.index}: {assembled.missing} of {expected} flow samples missing, left out"
+    applied_duty = None
+    if duty[0].size:
+        duty_window = _window(duty[0], event.start_time_s, stop_s, half_dt)
+        applied = assemble_period(
+            duty[0][duty_window], duty[1][duty_window], event.start_time_s, expected, fs
+        )
+        if applied.missing <= PERIOD_LENGTH_TOLERANCE * expected:
+            applied_duty = fill_missing(applied)
+    table, feedforward = in_force.duty_table, in_force.feedforward
+    return Period(
+        index=event.index,
+        start_time_s=event.start_time_s,
+        rate_hz=fs,
+        flow_lpm=fill_missing(assembled),
+        reference_lpm=_periodic_resample(in_force.reference_lpm, expected),
+        duty=applied_duty,
+        duty_table=None if table is None else _periodic_resample(table, expected),
+        duty_offset=in_force.duty_offset,
+        feedforward=None if feedforward is None else _periodic_resample(feedforward, expected),
+        filled_samples=assembled.missing,
+    )
+
+
+def in_force_at(record: RunRecord, log_time_ns: int) -> InForce:
+    """The reference, table, offset and feed-forward recorded up to log_time_ns."""
+    return InForce(
+        record.latest_before(record.references_lpm, log_time_ns),
+        record.latest_before(record.duty_tables, log_time_ns),
+        record.latest_before(record.duty_offsets, log_time_ns),
+        record.latest_before(record.feedforward_tables, log_time_ns),
+    )
+
+
+def unique_starts(starts: list[PeriodStart]) -> list[PeriodStart]:
+    """Period-start events, the first of each index (a restarted pump repeats none here)."""
+    seen: set[int] = set()
+    return [p for p in starts if not (p.index in seen or seen.add(p.index))]
+
+
 def cut_periods(record: RunRecord) -> tuple[list[Period], list[str]]:
     """The complete periods of a run on the flow sample grid, and notes on those left out."""
     if record.kind != "periodic":
         raise BagFormatError(f"{record.path}: no period-start events and reference: not a periodic run")
     notes: list[str] = []
-    fs = record.flow_rate_hz
-    half_dt = 0.5 / fs
-    first_reference = record.references_lpm[0].value
-    table_rate = table_rate_hz(record, first_reference.size)
-    period_s = first_reference.size / table_rate
-    expected = round(period_s * fs)
-    seen: set[int] = set()
-    starts = [p for p in record.period_starts if not (p.index in seen or seen.add(p.index))]
+    grid = period_grid(record, record.flow_rate_hz)
+    starts = unique_starts(record.period_starts)
     periods: list[Period] = []
+    flow, duty = (record.flow_t_s, record.flow_lpm), (record.duty_t_s, record.duty)
     for number, event in enumerate(starts):
-        stop = starts[number + 1].start_time_s if number + 1 < len(starts) else event.start_time_s + period_s
-        window = _window(record.flow_t_s, event.start_time_s, stop, half_dt)
-        if window.stop == window.start and number == len(starts) - 1:
-            continue  # the closing event of the run
-        assembled = assemble_period(
-            record.flow_t_s[window], record.flow_lpm[window], event.start_time_s, expected, fs
-        )
-        if assembled.missing > PERIOD_LENGTH_TOLERANCE * expected:
-            notes.append(
-                f"period {event.index}: {assembled.missing} of {expected} flow samples missing, left out"
-            )
-            continue
-        flow = fill_missing(assembled)
-        reference = _periodic_resample(
-            record.latest_before(record.references_lpm, event.log_time_ns), expected
-        )
-        duty = None
-        if record.duty_t_s.size:
-            duty_window = _window(record.duty_t_s, event.start_time_s, stop, half_dt)
-            applied = assemble_period(
-                record.duty_t_s[duty_window], record.duty[duty_window], event.start_time_s, expected, fs
-            )
-            if applied.missing <= PERIOD_LENGTH_TOLERANCE * expected:
-                duty = fill_missing(applied)
-        table = record.latest_before(record.duty_tables, event.log_time_ns)
-        feedforward = record.latest_before(record.feedforward_tables, event.log_time_ns)
-        periods.append(
-            Period(
-                index=event.index,
-                start_time_s=event.start_time_s,
-                rate_hz=fs,
-                flow_lpm=flow,
-                reference_lpm=reference,
-                duty=duty,
-                duty_table=None if table is None else _periodic_resample(table, expected),
-                duty_offset=record.latest_before(record.duty_offsets, event.log_time_ns),
-                feedforward=None if feedforward is None else _periodic_resample(feedforward, expected),
-                filled_samples=assembled.missing,
-            )
-        )
+        last = number + 1 == len(starts)
+        stop = event.start_time_s + grid.period_s if last else starts[number + 1].start_time_s
+        cut = cut_period(event, stop, flow, duty, grid, in_force_at(record, event.log_time_ns), last)
+        if isinstance(cut, str):
+            notes.append(cut)
+        elif cut is not None:
+            periods.append(cut)
     if not periods:
         raise BagFormatError(
             f"{record.path}: no complete period recorded ({'; '.join(notes) or 'no samples'})"
@@ -274,23 +321,112 @@ class LiveComparison:
     unmatched_labels: list[str]
 
 
+class LiveMatch:
+    """Largest |offline - live| per label over the periods scored both ways, fed in any order.
+
+    Unmatched entries wait (bounded by `prune`), so a days-long run is compared as it streams.
+    """
+
+    def __init__(self) -> None:
+        self.matched = 0
+        self.differences: dict[str, float] = {}
+        self.unmatched: set[str] = set()
+        self.any_live = False
+        self._ours: dict[int, dict[str, float]] = {}
+        self._live: dict[int, dict[str, float]] = {}
+
+    def ours(self, mine: dict[str, float]) -> None:
+        index = round(mine["period_index"])
+        if index in self._live:
+            self._compare(mine, self._live.pop(index))
+        else:
+            self._ours[index] = mine
+
+    def live(self, values: dict[str, float]) -> None:
+        self.any_live = True
+        if "period_index" not in values:
+            return
+        index = round(values["period_index"])
+        if index in self._ours:
+            self._compare(self._ours.pop(index), values)
+        else:
+            self._live[index] = values
+
+    def prune(self, below_index: int) -> None:
+        """Forget what waits for a period before below_index (its match will not come)."""
+        for pending in (self._ours, self._live):
+            for index in [i for i in pending if i < below_index]:
+                del pending[index]
+
+    def _compare(self, mine: dict[str, float], values: dict[str, float]) -> None:
+        self.matched += 1
+        for label, value in values.items():
+            if label == "period_index":
+                continue
+            if label not in mine:
+                self.unmatched.add(label)
+                continue
+            diff = abs(float(value) - float(mine[label]))
+            self.differences[label] = max(self.differences.get(label, 0.0), diff)
+
+    def result(self) -> LiveComparison | None:
+        if not self.any_live:
+            return None
+        return LiveComparison(self.matched, dict(self.differences), sorted(self.unmatched))
+
+
+METRIC_FIELDS = tuple(PeriodMetrics.__dataclass_fields__)
+
+
+class MetricsTable(Sequence[PeriodMetrics]):
+    """Scored periods as rows of float64 (152 bytes a period): a day of one-second periods in
+    13 MiB, where PeriodMetrics objects would take about ten times that."""
+
+    def __init__(self) -> None:
+        self._rows = np.empty((1024, len(METRIC_FIELDS)))
+        self._count = 0
+
+    def append(self, metrics: PeriodMetrics) -> None:
+        if self._count == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        self._rows[self._count] = [getattr(metrics, f) for f in METRIC_FIELDS]
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def _row(self, index: int) -> PeriodMetrics:
+        values = dict(zip(METRIC_FIELDS, self._rows[index].tolist(), strict=True))
+        values["period_index"] = int(values["period_index"])
+        return PeriodMetrics(**values)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self._row(i) for i in range(*index.indices(self._count))]
+        if not -self._count <= index < self._count:
+            raise IndexError(index)
+        return self._row(index % self._count)
+
+
 @dataclass
 class RunAnalysis:
     """A scored periodic run."""
 
     record: RunRecord
     periods: list[Period]
-    metrics: list[PeriodMetrics]
+    metrics: Sequence[PeriodMetrics]
     landmarks: Landmarks
     actuator: Actuator
     model: PumpModel | None
     last_n: int
     notes: list[str] = field(default_factory=list)
+    live: LiveMatch | None = None
+    """Filled while streaming (analysis.run_stream); else computed from the record on demand."""
 
     @property
     def last_metrics(self) -> list[PeriodMetrics]:
         """The last N scored periods."""
-        return self.metrics[-self.last_n :]
+        return list(self.metrics[-self.last_n :])
 
     def summary(self) -> dict[str, float]:
         """Means over the last N periods (and the worst max error among them)."""
@@ -303,49 +439,53 @@ class RunAnalysis:
 
     def compare_with_live(self) -> LiveComparison | None:
         """Per label, the largest difference between this analysis and the live `period_metrics`."""
-        live = [s.value for s in self.record.period_metrics]
-        if not live:
-            return None
-        ours = {m.period_index: m.as_dict() for m in self.metrics}
-        differences: dict[str, float] = {}
-        unmatched: set[str] = set()
-        matched = 0
-        for values in live:
-            if "period_index" not in values:
-                continue
-            mine = ours.get(round(values["period_index"]))
-            if mine is None:
-                continue
-            matched += 1
-            for label, value in values.items():
-                if label == "period_index":
-                    continue
-                if label not in mine:
-                    unmatched.add(label)
-                    continue
-                diff = abs(float(value) - float(mine[label]))
-                differences[label] = max(differences.get(label, 0.0), diff)
-        return LiveComparison(matched, differences, sorted(unmatched))
+        if self.live is None:
+            self.live = LiveMatch()
+            for m in self.metrics:
+                self.live.ours(m.as_dict())
+            for stamped in self.record.period_metrics:
+                self.live.live(stamped.value)
+        return self.live.result()
+
+
+class Scorer:
+    """Scores periods one by one: the landmarks of each target (cached) and the actuator's limits."""
+
+    def __init__(self, actuator: Actuator):
+        self.actuator = actuator
+        self._landmarks: dict[bytes, Landmarks] = {}
+
+    def landmarks(self, period: Period) -> Landmarks:
+        key = period.reference_lpm.tobytes()
+        if key not in self._landmarks:
+            if len(self._landmarks) > 100:  # a run that keeps changing its target
+                self._landmarks.clear()
+            self._landmarks[key] = reference_landmarks(period.reference_lpm, period.rate_hz)
+        return self._landmarks[key]
+
+    def __call__(self, period: Period) -> PeriodMetrics:
+        return score_period(period, self.landmarks(period), self.actuator)
 
 
 def analyse_run(record: RunRecord, last_n: int = 10) -> RunAnalysis:
-    """Cut and score a periodic run; last_n periods form the summary."""
-    if last_n < 1:
-        from ..core.errors import PumpConfigError
-
-        raise PumpConfigError("last_n", last_n, "an integer >= 1")
+    """Cut and score a periodic run held in memory; last_n periods form the summary."""
+    check_last_n(last_n)
     periods, notes = cut_periods(record)
     model = record.model()
     actuator = model.actuator if model is not None else Actuator()
     if model is None:
-        notes.append("no `model` topic: duty limits taken as 0..1 (one quadrant)")
-    # landmarks of the target in force in each period (a run may switch waveforms)
-    by_reference: dict[bytes, Landmarks] = {}
-    metrics = []
-    for period in periods:
-        key = period.reference_lpm.tobytes()
-        if key not in by_reference:
-            by_reference[key] = reference_landmarks(period.reference_lpm, period.rate_hz)
-        metrics.append(score_period(period, by_reference[key], actuator))
-    landmarks = by_reference[periods[-1].reference_lpm.tobytes()]
+        notes.append(NO_MODEL_NOTE)
+    scorer = Scorer(actuator)  # landmarks of the target in force in each period (a run may switch)
+    metrics = [scorer(period) for period in periods]
+    landmarks = scorer.landmarks(periods[-1])
     return RunAnalysis(record, periods, metrics, landmarks, actuator, model, min(last_n, len(metrics)), notes)
+
+
+NO_MODEL_NOTE = "no `model` topic: duty limits taken as 0..1 (one quadrant)"
+
+
+def check_last_n(last_n: int) -> None:
+    if last_n < 1:
+        from ..core.errors import PumpConfigError
+
+        raise PumpConfigError("last_n", last_n, "an integer >= 1")

@@ -43,11 +43,10 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
 
 def write_metrics_csv(analysis: RunAnalysis, path: Path) -> Path:
     """Every scored period, one row each."""
-    rows = [m.as_dict() for m in analysis.metrics]
     with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(handle, fieldnames=list(analysis.metrics[0].as_dict()))
         writer.writeheader()
-        writer.writerows(rows)
+        writer.writerows(m.as_dict() for m in analysis.metrics)  # one at a time: a day has 86 400
     return path
 
 

@@ -7,6 +7,8 @@
 
 A bag cut short by a crash is analysed up to its last complete chunk; a bag that is not a run
 of this project, or lacks a needed topic, is refused with a message naming what is missing.
+A split bag (a directory of several MCAP files) is read whole; a periodic run is scored as
+it streams (analysis.run_stream), so a days-long bag needs no more memory than an hour's.
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ from pathlib import Path
 
 from ..analysis.bag_reader import BagFormatError, RunRecord, read_run
 from ..analysis.identification_view import analyse_identification
-from ..analysis.periods import analyse_run
+from ..analysis.periods import RunAnalysis
 from ..analysis.report import Report, write_identification_report, write_run_report
+from ..analysis.run_stream import is_periodic, stream_run
 from ..core.errors import PumpConfigError
 from ..core.paths import repo_root
 
@@ -52,13 +55,27 @@ def _bag_bytes(path: Path) -> int:
     return sum(f.stat().st_size for f in path.glob("*") if f.is_file()) if path.is_dir() else 0
 
 
-def load(path: Path, namespace: str | None, quiet: bool) -> RunRecord:
-    """Read a bag, with progress for large ones."""
-    progress = None if quiet or _bag_bytes(path) < PROGRESS_MIN_BYTES else ProgressPrinter(path.name)
-    record = read_run(path, progress=progress, namespace=namespace)
+def _progress(path: Path, quiet: bool) -> ProgressPrinter | None:
+    return None if quiet or _bag_bytes(path) < PROGRESS_MIN_BYTES else ProgressPrinter(path.name)
+
+
+def _warn_truncated(record: RunRecord) -> None:
     if record.truncated:
-        print(f"warning: {path} is truncated; " + "; ".join(record.notes), file=sys.stderr)
+        print(f"warning: {record.path} is truncated; " + "; ".join(record.notes), file=sys.stderr)
+
+
+def load(path: Path, namespace: str | None, quiet: bool) -> RunRecord:
+    """Read a whole bag into memory, with progress for large ones."""
+    record = read_run(path, progress=_progress(path, quiet), namespace=namespace)
+    _warn_truncated(record)
     return record
+
+
+def load_periodic(path: Path, namespace: str | None, quiet: bool, last_n: int) -> RunAnalysis:
+    """Score a periodic run as its bag streams, with progress for large ones."""
+    analysis = stream_run(path, last_n, progress=_progress(path, quiet), namespace=namespace)
+    _warn_truncated(analysis.record)
+    return analysis
 
 
 def default_output(record: RunRecord, compare: RunRecord | None) -> Path:
@@ -70,25 +87,29 @@ def default_output(record: RunRecord, compare: RunRecord | None) -> Path:
 
 def run(args: argparse.Namespace) -> Report:
     """Analyse and write the report; raises BagFormatError / PumpConfigError on bad input."""
-    record = load(Path(args.bag), args.namespace, args.quiet)
-    other = load(Path(args.compare), args.namespace, args.quiet) if args.compare else None
-    out = Path(args.out) if args.out else default_output(record, other)
-    if record.kind == "identification":
-        if other is not None:
+    bag = Path(args.bag)
+    if not is_periodic(bag, args.namespace):
+        record = load(bag, args.namespace, args.quiet)
+        if args.compare:
             raise BagFormatError(
                 f"{record.path}: --compare works on periodic runs; this is an identification run"
             )
         analysis = analyse_identification(record)
+        out = Path(args.out) if args.out else default_output(record, None)
         report = write_identification_report(analysis, out)
         for key, value in analysis.summary().items():
             print(f"{key:>22}: {value:.5g}")
         return report
+    analysis = load_periodic(bag, args.namespace, args.quiet, args.last)
+    compared = None
+    if args.compare:
+        compared = load_periodic(Path(args.compare), args.namespace, args.quiet, args.last)
+    record, other = analysis.record, compared.record if compared is not None else None
+    out = Path(args.out) if args.out else default_output(record, other)
     if args.foxglove:
         from ..analysis.foxglove_view import write_bag_view
 
-        print(f"foxglove view: {write_bag_view(record, args.foxglove)}")
-    analysis = analyse_run(record, args.last)
-    compared = analyse_run(other, args.last) if other is not None else None
+        print(f"foxglove view: {write_bag_view(load(bag, args.namespace, args.quiet), args.foxglove)}")
     report = write_run_report(analysis, out, compared)
     summary = analysis.summary()
     print(f"{record.name}: last {analysis.last_n} of {len(analysis.metrics)} periods")

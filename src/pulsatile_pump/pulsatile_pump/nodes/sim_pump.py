@@ -156,6 +156,7 @@ class SimPump(Node):
         self.recorder_lost = False  # a recorder went silent while the pump waited: wait on its next ack
         self.recorder_timeouts = 0
         self.first_sample_time_s: float | None = None
+        self._flow_sums = np.zeros(3)  # samples, true flow, measured flow (l/min): run means in status
         self.last_table_number = 0  # the sender's number of the newest duty table (ri.pack_table)
         self.numbered_tables = True  # cleared once an unnumbered table comes (counts then)
         self._boundary_wall: dict[int, float] = {}  # period -> wall time its last sample went out
@@ -436,6 +437,7 @@ class SimPump(Node):
                         if self.params["publish_flow"]:
                             self.period_pub.publish(ri.pack_period_start(self.period_index, self.rig.time_s))
                     block = self.rig.run(duty)
+                    self._flow_sums += (block.t_s.size, block.true_flow_lpm.sum(), block.flow_lpm.sum())
                     self.position += duty.size
                     if self.state == "once" and self.once is not None and self.position >= self.once.size:
                         self.state, self.once, self.position = "idle", None, 0
@@ -582,6 +584,8 @@ class SimPump(Node):
             "offsets_received": self.offsets_received,
             "lockstep_timeouts": self.lockstep_timeouts,
             "recorder_timeouts": self.recorder_timeouts,
+            "true_flow_mean_lpm": self._flow_sums[1] / self._flow_sums[0] if self._flow_sums[0] else None,
+            "measured_flow_mean_lpm": self._flow_sums[2] / self._flow_sums[0] if self._flow_sums[0] else None,
             "recorder_lag_s": self._recorder_lag_s(),
             "stop_latched": self.latched_stop.latched,
             "speed_x_real_time": self.rig.time_s / wall if wall > 0 else 0.0,

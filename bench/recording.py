@@ -1,0 +1,358 @@
+"""Benchmark: does the recording hold? Samples produced vs recorded, split bags, a simulated day.
+
+Parts (each merges its results into bench/results/recording.json, so they can run apart):
+  speeds   lockstep graph at 1x, 10x and as fast as it goes, idle and with both cores loaded by
+           another process: flow samples the pump produced vs samples in the bag, bag files.
+           The fastest run lasts one simulated hour (hourly split: one file) and its bag is
+           analysed (`analyze` peak RSS and time).
+  day      24 simulated hours (faster than real time) with slow pump-gain drift, hourly files:
+           wall time, bag size per hour, peak RSS per node at hours 1 and 24, then `analyze` of
+           the whole bag (peak RSS, time) beside that of its first hour.
+  kill     the recorder SIGKILLed just after it began a new file (real-time pacing): what the
+           recovered bag lost before the kill, and that the finished files are untouched.
+Every run reports the flow in the loop (true flow, before the sensor) beside the measured flow
+(mean over the recorded periods, from sim_pump's and the supervisor's reports).
+
+    nice -n 10 python bench/recording.py --part speeds
+    nice -n 10 python bench/recording.py --part day [--hours 24] [--bag DIR]
+    nice -n 10 python bench/recording.py --part kill
+Uses ROS_DOMAIN_ID BENCH_RECORDING_DOMAIN (default 172), loopback only.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+# bench/ first on sys.path would shadow python-control with bench/control.py
+sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import resource  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import tempfile  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+OUT = RESULTS / "recording.json"
+HOUR_S = 3600.0
+CORE_LOAD = r"""
+import os, sys, time
+deadline = time.monotonic() + float(sys.argv[1])
+os.fork()
+while time.monotonic() < deadline:
+    sum(i * i for i in range(10000))
+"""
+
+
+def merge_results(part: str, value) -> None:
+    """Write one part into recording.json, keeping the others."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    data = json.loads(OUT.read_text()) if OUT.exists() else {}
+    data[part] = value
+    if part == "speeds":
+        data["runs"] = value
+    OUT.write_text(json.dumps(data, indent=2))
+
+
+def rss_mib(pid: int) -> float | None:
+    """Resident set size of a process (MiB), from /proc (None once it has ended)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def load_both_cores(seconds: float) -> subprocess.Popen:
+    """Another process (and its forked twin) spinning on both cores; ends by itself."""
+    return subprocess.Popen([sys.executable, "-c", CORE_LOAD, str(seconds)], start_new_session=True)
+
+
+def stop_load(load: subprocess.Popen | None) -> None:
+    if load is not None and load.poll() is None:
+        os.killpg(load.pid, signal.SIGTERM)
+        load.wait(10)
+
+
+def bag_files(bag: Path) -> list[Path]:
+    from pulsatile_pump.bag.mcap_bag import bag_files as files
+
+    return files(bag)
+
+
+def recorded_flow_samples(bag: Path) -> tuple[int, int]:
+    """(flow samples, sample-clock gaps) in the bag, every file, decoded by type (rosbags)."""
+    import numpy as np
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    count, gaps, last = 0, 0, None
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        flow = [c for c in reader.connections if c.topic.endswith("/flow")]
+        for connection, _, raw in reader.messages(connections=flow):
+            msg = reader.deserialize(raw, connection.msgtype)
+            n = msg.layout.dim[1].size
+            t = np.asarray(msg.data[:n])
+            if last is not None and t.size and t[0] - last > 1.5e-3:
+                gaps += 1
+            count += t.size
+            last = float(t[-1]) if t.size else last
+    return count, gaps
+
+
+def analyze_once(bag: Path, out: Path) -> dict:
+    """`analyze BAG` as its own process: wall time and peak RSS (from wait4's rusage)."""
+    started = time.monotonic()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "pulsatile_pump.cli.analyze", str(bag), "--out", str(out), "-q"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    )
+    output = process.stdout.read().decode(errors="replace")
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    return {
+        "analyze_s": round(time.monotonic() - started, 2),
+        "analyze_peak_rss_mib": round(usage.ru_maxrss / 1024.0, 1),
+        "analyze_exit_code": process.returncode,
+        "analyze_output_tail": output.strip().splitlines()[-3:],
+    }
+
+
+class NodeMemory:
+    """RSS of every node process every few seconds, with the simulated time it was taken at."""
+
+    def __init__(self, graph, monitor, every_s: float = 5.0):
+        self.graph, self.monitor, self.every_s = graph, monitor, every_s
+        self.samples: list[tuple[float, dict[str, float]]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every_s):
+            sim_s = float(self.monitor.status.get("sim_pump", {}).get("time_s", 0.0))
+            row = {n: rss_mib(p.pid) for n, p in self.graph.processes.items() if p.poll() is None}
+            self.samples.append((sim_s, {n: v for n, v in row.items() if v is not None}))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+    def at_hour(self, hour: float) -> dict[str, float]:
+        """Peak RSS per node over the simulated hour ending at `hour`."""
+        rows = [r for s, r in self.samples if (hour - 1) * HOUR_S <= s <= hour * HOUR_S + 60]
+        nodes = {n for r in rows for n in r}
+        return {n: round(max(r.get(n, 0.0) for r in rows), 1) for n in sorted(nodes)}
+
+
+def run_graph_once(
+    periods: int, max_speed: float, loaded: bool, bag: Path, *, drift: bool = False, split_s: float = HOUR_S,
+    memory: bool = False,
+) -> dict:
+    """One lockstep run with the recorder; returns the row for `runs` (and memory samples)."""
+    from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
+
+    pump = {"max_speed": float(max_speed), "update_timeout_s": 30.0}
+    if drift:
+        pump.update({"rig.gain_drift_fraction": 0.05, "rig.gain_drift_time_constant_s": 6 * HOUR_S})
+    options = GraphOptions(
+        periods=periods, bag_path=str(bag), log_dir=str(bag.with_name(bag.name + "_logs")),
+        node_parameters={"sim_pump": pump, "bag_recorder": {"max_bagfile_duration_s": split_s}},
+    )
+    graph = Graph(options)
+    monitor = GraphMonitor(node_name="recording_bench")
+    recorder_memory = NodeMemory(graph, monitor) if memory else None
+    load = load_both_cores(periods / max(max_speed, 20.0) + 600.0) if loaded else None
+    started = time.monotonic()
+    try:
+        graph.start(lambda: monitor.wait_for_publishers(("period_metrics",), 60.0))
+        if recorder_memory is not None:
+            recorder_memory.start()
+        finished = monitor.wait_for_status(
+            "sim_pump", lambda s: s.get("state") == "finished", periods / max(max_speed, 0.5) * 4 + 3600
+        )
+        wall_s = time.monotonic() - started
+        monitor.wait_for_recorder(120.0)
+        time.sleep(1.5)  # a last status round
+        status = {k: dict(v) for k, v in monitor.status.items()}
+    finally:
+        stop_load(load)
+        if recorder_memory is not None:
+            recorder_memory.stop()
+        graph.stop(timeout_s=120.0)
+        monitor.close()
+    produced = int(status.get("sim_pump", {}).get("sample_index", 0))
+    recorded, gaps = recorded_flow_samples(bag)
+    metrics = monitor.metrics
+    pump_status = status.get("sim_pump", {})
+    row = {
+        "speed": "fastest" if max_speed == 0 else f"{max_speed:g}x",
+        "loaded": loaded,
+        "periods": periods,
+        "finished": finished is not None,
+        "wall_s": round(wall_s, 1),
+        "speed_x_real_time": round(float(status.get("sim_pump", {}).get("speed_x_real_time", 0.0)), 1),
+        "samples_produced": produced,
+        "samples_recorded": recorded,
+        "recorded_gaps": gaps,
+        "recorder_timeouts": status.get("sim_pump", {}).get("recorder_timeouts"),
+        "bag_files": len(bag_files(bag)),
+        "bag_bytes": sum(p.stat().st_size for p in bag_files(bag)),
+        "true_mean_flow_lpm": _round(pump_status.get("true_flow_mean_lpm")),
+        "measured_mean_flow_lpm": _round(pump_status.get("measured_flow_mean_lpm")),
+        "mean_error_pct_last_10": _mean([m.get("mean_pct") for m in metrics[-10:]]),
+        "analyze_peak_rss_mib": None,
+    }
+    if recorder_memory is not None:
+        row["_memory"] = recorder_memory
+    return row
+
+
+def _round(value) -> float | None:
+    return None if value is None else round(float(value), 5)
+
+
+def _mean(values) -> float | None:
+    values = [float(v) for v in values if v is not None]
+    return round(sum(values) / len(values), 5) if values else None
+
+
+def part_speeds(workdir: Path, short_s: int) -> list[dict]:
+    rows = []
+    for loaded in (False, True):
+        for speed, periods in ((1.0, short_s), (10.0, 10 * short_s), (0.0, int(HOUR_S))):
+            bag = workdir / f"bag_{'loaded' if loaded else 'idle'}_{speed:g}"
+            row = run_graph_once(periods, speed, loaded, bag)
+            if periods == int(HOUR_S):
+                row.update(analyze_once(bag, workdir / f"report_{bag.name}"))
+                row["analysed_hours"] = 1
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    return rows
+
+
+def part_day(workdir: Path, hours: float) -> dict:
+    bag = workdir / f"day_{hours:g}h"
+    row = run_graph_once(int(hours * HOUR_S), 0.0, False, bag, drift=True, memory=True)
+    memory = row.pop("_memory")
+    files = bag_files(bag)
+    day = {
+        **row,
+        "hours": hours,
+        "bag_bytes_per_file": [p.stat().st_size for p in files],
+        "bag_mib_per_hour_mean": round(sum(p.stat().st_size for p in files) / hours / 2**20, 2),
+        "peak_rss_mib_hour_1": memory.at_hour(1),
+        "peak_rss_mib_last_hour": memory.at_hour(hours),
+        "rss_samples": len(memory.samples),
+    }
+    merge_results("day", day)
+    day["analyze_whole"] = analyze_once(bag, workdir / "report_day")
+    first_hour = workdir / "day_first_hour"
+    first_hour.mkdir(exist_ok=True)
+    with contextlib.suppress(FileExistsError):
+        os.link(files[0], first_hour / files[0].name)
+    day["analyze_first_hour_file"] = analyze_once(files[0], workdir / "report_day_h1")
+    day["analyze_peak_rss_mib"] = day["analyze_whole"]["analyze_peak_rss_mib"]
+    merge_results("day", day)
+    return day
+
+
+def part_kill(workdir: Path, split_s: float = 3.0) -> dict:
+    """Real-time graph, files of split_s s; SIGKILL the recorder 0.3 s after its third file began."""
+    import numpy as np
+    from pulsatile_pump.bag.mcap_bag import read_messages, recover
+    from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from pulsatile_pump import ros_interface as ri
+
+    bag = workdir / "bag_killed"
+    graph = Graph(GraphOptions(periods=0, mode="realtime", bag_path=str(bag),
+                               node_parameters={"bag_recorder": {"max_bagfile_duration_s": split_s}}))
+    monitor = GraphMonitor(node_name="recording_kill")
+    newest = {"t": 0.0}
+
+    def on_flow(msg) -> None:
+        newest["t"] = float(ri.unpack_samples(msg)[0][-1])
+
+    monitor.node.create_subscription(Float64MultiArray, ri.FLOW, on_flow, ri.STREAM_QOS)
+    try:
+        graph.start(lambda: monitor.wait_for_publishers(("period_metrics",), 60.0))
+        deadline = time.monotonic() + 60
+        while len(list(bag.glob("*.mcap"))) < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)
+        sizes_before = {p.name: p.stat().st_size for p in bag.glob("*.mcap")}
+        graph.processes["bag_recorder"].kill()
+        at_kill = newest["t"]
+        graph.processes["bag_recorder"].wait()
+    finally:
+        graph.stop()
+        monitor.close()
+    kept = recover(bag)
+    times = np.concatenate([
+        ri.unpack_samples(deserialize_message(d, Float64MultiArray))[0]
+        for _, _, d in read_messages(bag, "/flow")
+    ])
+    finished = sorted(sizes_before)[:-1]
+    result = {
+        "split_s": split_s,
+        "files_at_kill": len(sizes_before),
+        "finished_files_untouched": all((bag / n).stat().st_size == sizes_before[n] for n in finished),
+        "flow_time_at_kill_s": at_kill,
+        "last_recovered_sample_s": float(times[-1]),
+        "lost_before_kill_s": round(at_kill - float(times[-1]), 3),
+        "recovered_messages": kept,
+        "recovered_flow_samples": int(times.size),
+        "gaps_in_recovered_flow": int(np.sum(np.diff(times) > 1.5e-3)),
+    }
+    merge_results("recorder_sigkill_at_split", result)
+    return result
+
+
+def print_table(rows: list[dict]) -> None:
+    columns = ("speed", "loaded", "samples_produced", "samples_recorded", "bag_files", "speed_x_real_time",
+               "true_mean_flow_lpm", "measured_mean_flow_lpm", "analyze_peak_rss_mib")
+    print(" ".join(f"{c:>22}" for c in columns))
+    for row in rows:
+        print(" ".join(f"{row.get(c)!s:>22}" for c in columns))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--part", choices=("speeds", "day", "kill", "all"), default="all")
+    parser.add_argument("--hours", type=float, default=24.0)
+    parser.add_argument("--short-s", type=int, default=30, help="simulated s of the 1x run (10x: ten times)")
+    parser.add_argument("--workdir", default="", help="keep bags here (default a temporary folder)")
+    args = parser.parse_args(argv)
+    os.environ["ROS_DOMAIN_ID"] = os.environ.get("BENCH_RECORDING_DOMAIN", "172")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    with tempfile.TemporaryDirectory(prefix="recording_bench_") as tmp:
+        workdir = Path(args.workdir) if args.workdir else Path(tmp)
+        workdir.mkdir(parents=True, exist_ok=True)
+        if args.part in ("speeds", "all"):
+            rows = part_speeds(workdir, args.short_s)
+            merge_results("speeds", rows)
+            print_table(rows)
+        if args.part in ("kill", "all"):
+            print(json.dumps(part_kill(workdir), indent=2))
+        if args.part in ("day", "all"):
+            print(json.dumps(part_day(workdir, args.hours), indent=2))
+    print(f"wrote {OUT}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

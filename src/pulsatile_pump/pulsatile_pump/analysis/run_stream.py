@@ -1,0 +1,251 @@
+"""Score a periodic run while its bag streams past: memory independent of the run's length.
+
+A day at 1 kHz is 86 million flow samples (1.4 GB as two float64 arrays) and, with ILC, a
+1000-sample duty table per period; `read_run` would hold all of it. Here the messages come in
+log-time order (every file of a split bag) and only what the next periods need is kept: the
+flow and duty samples since the oldest period not yet scored, the reference, table, offset and
+feed-forward in force (captured at each period's start event, which is what
+RunRecord.latest_before gives in memory), the newest model and status. A period is cut and
+scored with the same functions as in memory (periods.cut_period, periods.Scorer) once flow
+has passed the start of the next period by one period (late or reordered blocks within that
+are still placed by their stamps). Kept per period: its metrics (MetricsTable, 152 bytes).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.model import Actuator
+from . import bag_format as bf
+from .bag_reader import BagFormatError, PeriodStart, ProgressCallback, RunRecord, Stamped, open_run
+from .periods import (
+    NO_MODEL_NOTE,
+    InForce,
+    LiveMatch,
+    MetricsTable,
+    Period,
+    PeriodGrid,
+    RunAnalysis,
+    Scorer,
+    check_last_n,
+    cut_period,
+    period_grid,
+)
+
+MAX_NOTES = 50
+"""Notes kept word for word (a count of the others is added)."""
+RATE_SAMPLES = 200
+"""Flow samples that fix the sample rate (the median step, as RunRecord.flow_rate_hz)."""
+
+
+class _Samples:
+    """Sample blocks since the oldest period not yet scored, sorted on demand."""
+
+    def __init__(self) -> None:
+        self.blocks: list[tuple[np.ndarray, np.ndarray]] = []
+        self.newest_s = -np.inf
+        self.count = 0
+
+    def add(self, t: np.ndarray, v: np.ndarray) -> None:
+        if t.size:
+            self.blocks.append((t, v))
+            self.newest_s = max(self.newest_s, float(t[-1]))
+            self.count += t.size
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self.blocks:
+            return np.zeros(0), np.zeros(0)
+        t = np.concatenate([b[0] for b in self.blocks])
+        v = np.concatenate([b[1] for b in self.blocks])
+        if t.size > 1 and np.any(np.diff(t) < 0):
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+        self.blocks = [(t, v)]
+        return t, v
+
+    def drop_before(self, time_s: float) -> None:
+        t, v = self.arrays()
+        keep = int(np.searchsorted(t, time_s))
+        self.blocks = [(t[keep:], v[keep:])] if keep < t.size else []
+
+
+class RunStreamAnalysis:
+    """Feed (topic, log time, value) from bag_reader.RunStream; finish() gives the RunAnalysis."""
+
+    def __init__(self, record: RunRecord, last_n: int = 10, keep_periods: int = 3):
+        check_last_n(last_n)
+        self.record = record
+        self.last_n = last_n
+        self.flow = _Samples()
+        self.duty = _Samples()
+        self.pending: deque[tuple[PeriodStart, InForce]] = deque()
+        self.recent_indices: deque[int] = deque(maxlen=1000)
+        self.in_force: dict[str, Any] = {}
+        self.statuses: dict[str, Stamped] = {}
+        self.metrics = MetricsTable()
+        self.periods: deque[Period] = deque(maxlen=keep_periods)
+        self.live = LiveMatch()
+        self.notes: list[str] = []
+        self.left_out = 0
+        self.grid: PeriodGrid | None = None
+        self.scorer: Scorer | None = None
+        self._rate_t: list[np.ndarray] = []
+
+    # -- input ----------------------------------------------------------------------------------
+
+    def feed(self, name: str, stamp: int, value: Any) -> None:
+        if name == bf.FLOW:
+            self.flow.add(*value)
+            if self.grid is None:
+                self._rate_t.append(value[0])
+            self._score_ready()
+        elif name == bf.DUTY_APPLIED:
+            self.duty.add(*value)
+        elif name == bf.PERIOD_START:
+            if value.index not in self.recent_indices:  # the first event of each index counts
+                self.recent_indices.append(value.index)
+                self.pending.append((value, self._current()))
+        elif name == bf.REFERENCE:
+            if not self.record.references_lpm:
+                self.record.references_lpm.append(Stamped(stamp, value))  # fixes the period grid
+            self.in_force[name] = value
+        elif name in (bf.DUTY_TABLE, bf.DUTY_OFFSET, bf.FEEDFORWARD_TABLE):
+            self.in_force[name] = value
+        elif name == bf.PERIOD_METRICS:
+            self.live.live(value)
+        elif name == bf.MODEL:
+            self.record.models[:] = [Stamped(stamp, value)]
+        elif name == bf.STATUS:
+            node = value.get("node", "?") if isinstance(value, dict) else "?"
+            self.statuses[str(node)] = Stamped(stamp, value)
+        elif name == bf.PARAMETERS:
+            self.record.parameters.update(value)
+
+    def _current(self) -> InForce:
+        reference = self.in_force.get(bf.REFERENCE)
+        if reference is None and self.record.references_lpm:
+            reference = self.record.references_lpm[0].value
+        return InForce(
+            reference,
+            self.in_force.get(bf.DUTY_TABLE),
+            self.in_force.get(bf.DUTY_OFFSET),
+            self.in_force.get(bf.FEEDFORWARD_TABLE),
+        )
+
+    # -- scoring --------------------------------------------------------------------------------
+
+    def _ready_grid(self, final: bool = False) -> PeriodGrid | None:
+        """The period grid once the rate and the period are known (RunRecord's rules)."""
+        if self.grid is not None:
+            return self.grid
+        seen = sum(t.size for t in self._rate_t)
+        if not self.record.references_lpm or seen < (2 if final else RATE_SAMPLES):
+            return None
+        self.record.period_starts = [event for event, _ in list(self.pending)[:2]]
+        by_parameter = any(str(k).endswith("table_rate_hz") for k in self.record.parameters)
+        if len(self.record.period_starts) < 2 and not by_parameter:
+            if final:
+                raise BagFormatError(
+                    f"{self.record.path}: one period-start event and no `table_rate_hz` parameter: "
+                    f"the period is unknown"
+                )
+            return None  # the period length comes from the event spacing: wait for two events
+        rate_hz = float(f"{1.0 / np.median(np.diff(np.concatenate(self._rate_t))):.9g}")
+        self.grid = period_grid(self.record, rate_hz)
+        self._rate_t = []
+        model = self.record.model()
+        self.scorer = Scorer(model.actuator if model is not None else Actuator())
+        return self.grid
+
+    def _score_ready(self) -> None:
+        grid = self._ready_grid()
+        if grid is None:
+            return
+        while len(self.pending) >= 2 and self._next_is_complete(grid):
+            self._score_first(last=False)
+        if len(self.pending) > 10:  # events without flow (a sensor gone): do not wait for it forever
+            self._score_first(last=False)
+
+    def _next_is_complete(self, grid: PeriodGrid) -> bool:
+        """Flow has passed the following period's start by one period."""
+        return self.flow.newest_s >= self.pending[1][0].start_time_s + grid.period_s
+
+    def _score_first(self, last: bool) -> None:
+        event, in_force = self.pending.popleft()
+        grid = self.grid
+        stop = self.pending[0][0].start_time_s if self.pending else event.start_time_s + grid.period_s
+        if in_force.reference_lpm is None:
+            self._note(f"period {event.index}: no reference before it, left out")
+        else:
+            cut = cut_period(event, stop, self.flow.arrays(), self.duty.arrays(), grid, in_force, last)
+            if isinstance(cut, str):
+                self._note(cut)
+            elif cut is not None:
+                metrics = self.scorer(cut)
+                self.metrics.append(metrics)
+                self.periods.append(cut)
+                self.live.ours(metrics.as_dict())
+                self.live.prune(event.index - 20)
+        half_dt = 0.5 / grid.rate_hz
+        self.flow.drop_before(stop - half_dt)
+        self.duty.drop_before(stop - half_dt)
+
+    def _note(self, text: str) -> None:
+        self.left_out += 1
+        if len(self.notes) < MAX_NOTES:
+            self.notes.append(text)
+
+    # -- result ---------------------------------------------------------------------------------
+
+    def finish(self) -> RunAnalysis:
+        record = self.record
+        if self.flow.count == 0:
+            cut = " before the cut" if record.truncated else ""
+            raise BagFormatError(f"{record.path}: the `flow` topic has no samples{cut}")
+        if not record.references_lpm:
+            raise BagFormatError(f"{record.path}: no `reference` recorded: cannot compute errors")
+        if self._ready_grid(final=True) is None:
+            raise BagFormatError(f"{record.path}: fewer than 2 flow samples")
+        while self.pending:
+            self._score_first(last=len(self.pending) == 1)
+        if not len(self.metrics):
+            why = "; ".join(self.notes) or "no samples"
+            raise BagFormatError(f"{record.path}: no complete period recorded ({why})")
+        if self.left_out > len(self.notes):
+            self.notes.append(f"... {self.left_out - len(self.notes)} more periods left out")
+        last = self.periods[-1]
+        record.flow_t_s = last.start_time_s + last.t_s  # the last period stands for the samples
+        record.flow_lpm = last.flow_lpm
+        record.status = sorted(self.statuses.values(), key=lambda s: s.log_time_ns)
+        record.period_starts = [PeriodStart(p.index, p.start_time_s, 0) for p in self.periods]
+        model = record.model()
+        notes = list(self.notes) + ([NO_MODEL_NOTE] if model is None else [])
+        return RunAnalysis(
+            record, list(self.periods), self.metrics, self.scorer.landmarks(last), self.scorer.actuator,
+            model, min(self.last_n, len(self.metrics)), notes, self.live,
+        )
+
+def stream_run(
+    path: str | Path,
+    last_n: int = 10,
+    progress: ProgressCallback | None = None,
+    namespace: str | None = None,
+) -> RunAnalysis:
+    """Read and score a periodic run in one pass (see module docstring)."""
+    stream = open_run(path, namespace)
+    if bf.PERIOD_START not in stream.wanted.values():
+        raise BagFormatError(f"{path}: no `period_start` topic: not a periodic run")
+    analysis = RunStreamAnalysis(stream.record, last_n)
+    for name, stamp, value in stream.messages(progress):
+        analysis.feed(name, stamp, value)
+    return analysis.finish()
+
+
+def is_periodic(path: str | Path, namespace: str | None = None) -> bool:
+    """Does the bag hold a periodic run (period_start and reference), judged by its topics alone?"""
+    names = set(open_run(path, namespace).wanted.values())
+    return bf.PERIOD_START in names and bf.REFERENCE in names
