@@ -29,6 +29,7 @@ CONSOLE_SCRIPTS = [
     "bag_recorder = pulsatile_pump.nodes.bag_recorder:main",
     "identify = pulsatile_pump.cli.identify:main",
     "analyze = pulsatile_pump.cli.analyze:main",
+    "bag_play = pulsatile_pump.cli.bag_play:main",
     "run_graph = pulsatile_pump.cli.run_graph:main",
     "demo = pulsatile_pump.cli.demo:main",
     "waveform_tool = pulsatile_pump.cli.waveform_tool:main",
