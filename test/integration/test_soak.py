@@ -2,7 +2,9 @@
 
 Checks that no node's memory grows beyond a stated bound once warmed up, that period starts
 never drift from the sample clock (period k starts at exactly k T), and that the recorder kept
-every flow sample. SOAK_PERIODS overrides the length (default 1800 one-second periods).
+every flow and duty sample: on a loaded machine the lockstep pump outran the recorder until it
+waited for the recorder's acknowledgements (sim_pump's back-pressure), so the pump must also
+report no recorder timeout. SOAK_PERIODS overrides the length (default 1800 one-second periods).
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ def test_thirty_minute_soak_has_no_memory_growth_and_no_period_drift(tmp_path, r
             f"only {len(monitor.metrics)} of {PERIODS} periods scored"
         )
         monitor.wait_for_recorder(60.0)
+        pump = dict(monitor.status.get("sim_pump", {}))
     finally:
         stop.set()
         wall_s = time.monotonic() - started
@@ -92,4 +95,6 @@ def test_thirty_minute_soak_has_no_memory_growth_and_no_period_drift(tmp_path, r
 
     record = read_run(graph.bag_path)
     assert record.flow_t_s.size == PERIODS * 1000, "recorder lost flow samples during the soak"
+    assert record.duty_t_s.size == PERIODS * 1000, "recorder lost duty samples during the soak"
     assert np.all(np.diff(record.flow_t_s) > 0)
+    assert pump.get("recorder_timeouts") == 0, pump

@@ -64,6 +64,12 @@ TOPICS = [
     (ri.MODEL, "std_msgs/String", "model.* as a ROS 2 parameters YAML", "latched"),
     (ri.STATUS, "std_msgs/String", "JSON: node, state, counters, last_error", "event"),
     (
+        ri.RECORDED,
+        "std_msgs/Float64MultiArray",
+        "labelled [recorder_id, sample_time_s, flow_samples]: flow written up to (lockstep back-pressure)",
+        "event",
+    ),
+    (
         "sim/analog",
         "std_msgs/Float64MultiArray",
         "sim only: [time_s; sensor V; sync V] × n (DAQ wires)",
@@ -75,7 +81,8 @@ TOPICS = [
 NODES = {
     "sim_pump": {
         "pub": [ri.FLOW, ri.PERIOD_START, ri.DUTY_APPLIED, ri.STATUS, "sim/analog", "/clock"],
-        "sub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.DUTY_COMMAND, ri.PLAY_ONCE_TABLE, ri.PERIOD_METRICS],
+        "sub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.DUTY_COMMAND, ri.PLAY_ONCE_TABLE, ri.PERIOD_METRICS,
+                ri.RECORDED],
         "srv": "`stop` (std_srvs/Trigger): duty 0 from the next sample, playback stopped, latched; "
         "`resume` (std_srvs/Trigger): clears the latch",
     },
@@ -95,7 +102,7 @@ NODES = {
         "srv": "",
     },
     "bag_recorder": {
-        "pub": [ri.STATUS],
+        "pub": [ri.STATUS, ri.RECORDED],
         "sub": ["every topic above except sim/analog and /clock"],
         "srv": "",
     },
