@@ -115,8 +115,11 @@ def run_once(periods: int, mode: str, workdir: Path, seconds: float = 0.0) -> di
     }
 
 
-def sigkill_loss(workdir: Path, seconds: float = 4.0) -> dict:
-    """Real-time graph; SIGKILL the recorder; recover the bag; how much flow before the kill is lost."""
+def sigkill_loss(workdir: Path, seconds: float = 4.0, recorder: dict | None = None, before_kill=None) -> dict:
+    """Real-time graph; SIGKILL the recorder; recover the bag; how much flow before the kill is lost.
+
+    recorder: extra bag_recorder parameters; before_kill(bag): waits for the moment to kill
+    (default: `seconds` after the pump's first status)."""
     from pulsatile_pump.bag.mcap_bag import recover
     from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
     from std_msgs.msg import Float64MultiArray
@@ -124,7 +127,8 @@ def sigkill_loss(workdir: Path, seconds: float = 4.0) -> dict:
     from pulsatile_pump import ros_interface as ri
 
     bag = workdir / "bag_killed"
-    graph = Graph(GraphOptions(periods=0, mode="realtime", bag_path=str(bag)))
+    graph = Graph(GraphOptions(periods=0, mode="realtime", bag_path=str(bag),
+                               node_parameters={"bag_recorder": dict(recorder or {})}))
     monitor = GraphMonitor()
     newest = {"t": 0.0}
 
@@ -135,7 +139,10 @@ def sigkill_loss(workdir: Path, seconds: float = 4.0) -> dict:
     try:
         graph.start(lambda: monitor.wait_for_publishers(("period_metrics",), 60.0))
         monitor.wait_for_status("sim_pump", lambda s: True, 60.0)
-        time.sleep(seconds)
+        if before_kill is None:
+            time.sleep(seconds)
+        else:
+            before_kill(bag)
         graph.processes["bag_recorder"].kill()
         at_kill = newest["t"]
         graph.processes["bag_recorder"].wait()

@@ -268,55 +268,32 @@ def part_day(workdir: Path, hours: float) -> dict:
 
 
 def part_kill(workdir: Path, split_s: float = 3.0) -> dict:
-    """Real-time graph, files of split_s s; SIGKILL the recorder 0.3 s after its third file began."""
-    import numpy as np
-    from pulsatile_pump.bag.mcap_bag import read_messages, recover
-    from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
-    from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Float64MultiArray
+    """Real-time graph, files of split_s s; SIGKILL the recorder 0.3 s after its third file began
+    (bench/graph.py's measurement); the finished files must be untouched by the kill and recovery."""
+    import importlib.util
 
-    from pulsatile_pump import ros_interface as ri
+    spec = importlib.util.spec_from_file_location("bench_graph", Path(__file__).with_name("graph.py"))
+    bench_graph = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_graph)
+    sizes: dict[str, int] = {}
 
-    bag = workdir / "bag_killed"
-    graph = Graph(GraphOptions(periods=0, mode="realtime", bag_path=str(bag),
-                               node_parameters={"bag_recorder": {"max_bagfile_duration_s": split_s}}))
-    monitor = GraphMonitor(node_name="recording_kill")
-    newest = {"t": 0.0}
-
-    def on_flow(msg) -> None:
-        newest["t"] = float(ri.unpack_samples(msg)[0][-1])
-
-    monitor.node.create_subscription(Float64MultiArray, ri.FLOW, on_flow, ri.STREAM_QOS)
-    try:
-        graph.start(lambda: monitor.wait_for_publishers(("period_metrics",), 60.0))
+    def after_third_file_began(bag: Path) -> None:
         deadline = time.monotonic() + 60
         while len(list(bag.glob("*.mcap"))) < 3 and time.monotonic() < deadline:
             time.sleep(0.01)
         time.sleep(0.3)
-        sizes_before = {p.name: p.stat().st_size for p in bag.glob("*.mcap")}
-        graph.processes["bag_recorder"].kill()
-        at_kill = newest["t"]
-        graph.processes["bag_recorder"].wait()
-    finally:
-        graph.stop()
-        monitor.close()
-    kept = recover(bag)
-    times = np.concatenate([
-        ri.unpack_samples(deserialize_message(d, Float64MultiArray))[0]
-        for _, _, d in read_messages(bag, "/flow")
-    ])
-    finished = sorted(sizes_before)[:-1]
-    result = {
+        sizes.update({p.name: p.stat().st_size for p in bag.glob("*.mcap")})
+
+    result = bench_graph.sigkill_loss(workdir, recorder={"max_bagfile_duration_s": split_s},
+                                      before_kill=after_third_file_began)
+    bag = workdir / "bag_killed"
+    finished = sorted(sizes)[:-1]
+    result.update({
         "split_s": split_s,
-        "files_at_kill": len(sizes_before),
-        "finished_files_untouched": all((bag / n).stat().st_size == sizes_before[n] for n in finished),
-        "flow_time_at_kill_s": at_kill,
-        "last_recovered_sample_s": float(times[-1]),
-        "lost_before_kill_s": round(at_kill - float(times[-1]), 3),
-        "recovered_messages": kept,
-        "recovered_flow_samples": int(times.size),
-        "gaps_in_recovered_flow": int(np.sum(np.diff(times) > 1.5e-3)),
-    }
+        "files_at_kill": len(sizes),
+        "files_after_recovery": len(bag_files(bag)),
+        "finished_files_untouched": all((bag / n).stat().st_size == sizes[n] for n in finished),
+    })
     merge_results("recorder_sigkill_at_split", result)
     return result
 
