@@ -287,9 +287,13 @@ class SimPump(Node):
             metrics = ri.unpack_labelled(msg)
         except ValueError:
             return
-        with self._cond:
+        try:  # a foreign or malformed message (NaN counts) must not stop the pump
             index = int(metrics.get("period_index", -1))
-            self.acks[index] = (int(metrics.get("table_sequence", 0)), int(metrics.get("offset_sequence", 0)))
+            ack = (int(metrics.get("table_sequence", 0)), int(metrics.get("offset_sequence", 0)))
+        except (ValueError, TypeError, OverflowError):
+            return
+        with self._cond:
+            self.acks[index] = ack
             for old in [k for k in self.acks if k < index - 100]:  # a days-long run: memory stays flat
                 del self.acks[old]
             sent = self._boundary_wall.pop(index, None)
