@@ -62,6 +62,8 @@ class GraphOptions:
     log_dir: str = ""
     sim_sensor: bool = False
     """Simulated rig only: flow through flow_sensor (source sim) from sim_pump's analog output."""
+    bag_split_s: float = 0.0
+    """A new bag file every this many seconds of bag time (rosbag2's max_bagfile_duration); 0 = one file."""
     remaps: dict[str, list[str]] = field(default_factory=dict)
     """Extra topic remaps per node, e.g. {"sim_pump": ["flow:=flow_in"]} (fault injection)."""
     node_parameters: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -128,6 +130,8 @@ class Graph:
                 [self.rig_file] if o.sim else []
             )
             params["run_files"] = run_files
+            if o.bag_split_s > 0:
+                params["max_bagfile_duration_s"] = float(o.bag_split_s)
             if not (o.sim and o.publish_clock):
                 params["use_sim_time"] = False
         params.update(o.node_parameters.get(node, {}))
@@ -412,6 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--controller", default="paper", help="paper, inversion or ilc")
     parser.add_argument("--no-bag", action="store_true", help="do not record")
     parser.add_argument("--bag", default="", help="bag directory (default bags/run_<time>)")
+    parser.add_argument("--bag-split-s", type=float, default=0.0, metavar="S",
+                        help="start a new bag file every S s of bag time (days-long runs: 3600)")
     parser.add_argument("--model", default="", help="model parameters file (default config/model.yaml)")
     parser.add_argument("--rig-config", default="", help="simulated rig file (default config/sim_rig.yaml)")
     parser.add_argument("--waveform", default="", help="waveform YAML (default fistula_paper)")
@@ -432,6 +438,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.periods < 0:
         print("error: --periods must be >= 0", file=sys.stderr)
         return 2
+    if args.bag_split_s < 0:
+        print("error: --bag-split-s must be >= 0 (0 = one file)", file=sys.stderr)
+        return 2
     options = GraphOptions(
         sim=not args.rig,
         namespace=args.namespace,
@@ -440,6 +449,7 @@ def main(argv: list[str] | None = None) -> int:
         controller=args.controller,
         record=not args.no_bag,
         bag_path=args.bag,
+        bag_split_s=args.bag_split_s,
         model_file=args.model,
         rig_file=args.rig_config,
         graph_file=args.params,
