@@ -74,3 +74,18 @@ def test_daq_helpers():
     assert list(edges) == [1, 5] and high
     edges, _ = rising_edges(np.array([5, 5, 0.0]), 2.5, previous_high=True)
     assert list(edges) == []  # a pulse continuing from the previous block is not a new edge
+
+
+def test_sim_pump_refuses_a_recorder_window_beyond_half_the_stream_depth():
+    """The back-pressure window must stay below the queues' depth (sim_pump docstring)."""
+    from types import SimpleNamespace
+
+    from pulsatile_pump.nodes.sim_pump import RECORDER_WINDOW_MAX_BLOCKS, SPECS, SimPump, plant_and_rig_specs
+
+    values = {spec.name: spec.default for spec in SPECS + plant_and_rig_specs()}
+    node = SimpleNamespace(_build_rig=SimPump._build_rig)
+    longest_s = RECORDER_WINDOW_MAX_BLOCKS * values["block_size"] / values["rig.sample_rate_hz"]
+    SimPump._check(node, {**values, "recorder_window_s": longest_s})  # 50 blocks of 50 at 1 kHz: 2.5 s
+    with pytest.raises(ValueError, match=r"recorder_window_s: 2.6 s is 52 blocks .* allowed \(0, 2.5\] s"):
+        SimPump._check(node, {**values, "recorder_window_s": 2.6})
+    SimPump._check(node, {**values, "recorder_window_s": 2.6, "block_size": 100})  # 26 blocks of 100
