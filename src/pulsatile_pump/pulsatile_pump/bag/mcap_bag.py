@@ -386,6 +386,9 @@ def recover(directory: str | Path) -> int:
     files: list[FileInfo] = []
     rebuilt: list[tuple[Path, _Salvaged]] = []
     for path in bag_files(directory):
+        if _is_complete(path):  # finished before the kill: counted from its summary, kept as it is
+            files.append(_count_complete(path, topics, by_name))
+            continue
         with path.open("rb") as handle:
             found = _salvage(handle)
         file_info = FileInfo(path.name)
@@ -395,27 +398,44 @@ def recover(directory: str | Path) -> int:
                 continue
             info = topics.get(channel.topic)
             if info is None:
-                meta = by_name.get(channel.topic, {})
-                qos_list = meta.get("offered_qos_profiles") or yaml.safe_load(
-                    channel.metadata.get("offered_qos_profiles", "[]")
-                )
-                info = topics[channel.topic] = TopicInfo(
-                    channel.topic,
-                    found.schemas[channel.schema_id].name,
-                    (qos_list or [{}])[0],
-                    0,
-                    meta.get("type_description_hash") or channel.metadata.get("topic_type_hash", ""),
-                )
+                info = topics[channel.topic] = _topic(channel, found.schemas[channel.schema_id].name, by_name)
             info.count += 1
             file_info.add(message.log_time)
         files.append(file_info)
-        if not _is_complete(path):
-            rebuilt.append((path, found))
+        rebuilt.append((path, found))
     info = bag_info(list(topics.values()), files, known.get("custom_data") or {})
     for path, found in rebuilt:
         _rewrite(path, found, info)
     write_metadata_info(directory, info)
     return sum(f.count for f in files)
+
+
+def _topic(channel: Channel, schema_name: str, by_name: dict[str, dict[str, Any]]) -> TopicInfo:
+    """A recovered topic: QoS and hash from metadata.yaml, else from the channel's metadata."""
+    meta = by_name.get(channel.topic, {})
+    qos_list = meta.get("offered_qos_profiles") or yaml.safe_load(
+        channel.metadata.get("offered_qos_profiles", "[]")
+    )
+    type_hash = meta.get("type_description_hash") or channel.metadata.get("topic_type_hash", "")
+    return TopicInfo(channel.topic, schema_name, (qos_list or [{}])[0], 0, type_hash)
+
+
+def _count_complete(path: Path, topics: dict[str, TopicInfo], by_name: dict[str, dict[str, Any]]) -> FileInfo:
+    """A finished file's counts and times from its summary (nothing is read or rewritten)."""
+    with path.open("rb") as handle:
+        summary = make_reader(handle).get_summary()
+    stats = summary.statistics
+    info = FileInfo(path.name)
+    for channel in summary.channels.values():
+        schema = summary.schemas.get(channel.schema_id)
+        topic = topics.get(channel.topic)
+        if topic is None:
+            topic = topics[channel.topic] = _topic(channel, schema.name if schema else "", by_name)
+        topic.count += stats.channel_message_counts.get(channel.id, 0) if stats else 0
+    if stats is not None and stats.message_count:
+        info.start_ns, info.end_ns = stats.message_start_time, stats.message_end_time
+        info.count = stats.message_count
+    return info
 
 
 def _rewrite(path: Path, found: _Salvaged, info: dict[str, Any]) -> None:

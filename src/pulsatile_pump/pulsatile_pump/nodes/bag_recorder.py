@@ -147,7 +147,11 @@ class BagRecorder(Node):
         self._written_until_s: float | None = None
         self._acked_until_s: float | None = None
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
-        self.ack_pub = self.create_publisher(Float64MultiArray, ri.RECORDED, ri.EVENT_QOS)
+        # only a recorder of `flow` acknowledges (a lockstep pump waits for every acknowledger)
+        records_flow = ri.FLOW in self.params["topics"]
+        self.ack_pub = (
+            self.create_publisher(Float64MultiArray, ri.RECORDED, ri.EVENT_QOS) if records_flow else None
+        )
         for relative in self.params["topics"]:
             msg_type, qos = TOPICS[relative]
             self._subscribe(relative, msg_type, qos)
@@ -201,7 +205,8 @@ class BagRecorder(Node):
 
     def _acknowledge(self) -> None:
         """Tell a lockstep pump how far the flow is written (its back-pressure, module docstring)."""
-        if self._written_until_s is None or self._written_until_s == self._acked_until_s:
+        written = self._written_until_s
+        if self.ack_pub is None or written is None or written == self._acked_until_s:
             return
         self._acked_until_s = self._written_until_s
         self.ack_pub.publish(ri.pack_labelled({
