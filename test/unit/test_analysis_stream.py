@@ -48,6 +48,11 @@ def test_streaming_scores_equal_the_in_memory_analysis_also_on_a_split_bag(paper
         assert streamed.summary() == whole.summary()
         assert streamed.compare_with_live() == whole.compare_with_live()
         assert streamed.record.controller() == whole.record.controller()
+        for kept, same in zip(streamed.periods, whole.periods[-len(streamed.periods):], strict=True):
+            # the tables in force at each period, also those recorded at the same stamp as its event
+            assert kept.index == same.index and kept.duty_offset == same.duty_offset
+            np.testing.assert_array_equal(kept.duty_table, same.duty_table)
+            np.testing.assert_array_equal(kept.flow_lpm, same.flow_lpm)
     # the in-memory reader reads every file too
     assert read_run(split).flow_t_s.size == read_run(paper_bag).flow_t_s.size
 

@@ -82,9 +82,11 @@ class RunStreamAnalysis:
         self.last_n = last_n
         self.flow = _Samples()
         self.duty = _Samples()
-        self.pending: deque[tuple[PeriodStart, InForce]] = deque()
+        self.pending: deque[list] = deque()  # [period-start event, what was in force at it (or None)]
+        self._stamp = -1
         self.recent_indices: deque[int] = deque(maxlen=1000)
         self.in_force: dict[str, Any] = {}
+        self.first: dict[str, Any] = {}
         self.statuses: dict[str, Stamped] = {}
         self.metrics = MetricsTable()
         self.periods: deque[Period] = deque(maxlen=keep_periods)
@@ -98,6 +100,9 @@ class RunStreamAnalysis:
     # -- input ----------------------------------------------------------------------------------
 
     def feed(self, name: str, stamp: int, value: Any) -> None:
+        if stamp > self._stamp:  # what is in force at an event includes messages of its own stamp
+            self._close_snapshots()
+            self._stamp = stamp
         if name == bf.FLOW:
             self.flow.add(*value)
             if self.grid is None:
@@ -108,12 +113,11 @@ class RunStreamAnalysis:
         elif name == bf.PERIOD_START:
             if value.index not in self.recent_indices:  # the first event of each index counts
                 self.recent_indices.append(value.index)
-                self.pending.append((value, self._current()))
-        elif name == bf.REFERENCE:
-            if not self.record.references_lpm:
+                self.pending.append([value, None])
+        elif name in (bf.REFERENCE, bf.DUTY_TABLE, bf.DUTY_OFFSET, bf.FEEDFORWARD_TABLE):
+            if name == bf.REFERENCE and not self.record.references_lpm:
                 self.record.references_lpm.append(Stamped(stamp, value))  # fixes the period grid
-            self.in_force[name] = value
-        elif name in (bf.DUTY_TABLE, bf.DUTY_OFFSET, bf.FEEDFORWARD_TABLE):
+            self.first.setdefault(name, value)
             self.in_force[name] = value
         elif name == bf.PERIOD_METRICS:
             self.live.live(value)
@@ -125,16 +129,22 @@ class RunStreamAnalysis:
         elif name == bf.PARAMETERS:
             self.record.parameters.update(value)
 
-    def _current(self) -> InForce:
-        reference = self.in_force.get(bf.REFERENCE)
-        if reference is None and self.record.references_lpm:
-            reference = self.record.references_lpm[0].value
-        return InForce(
-            reference,
-            self.in_force.get(bf.DUTY_TABLE),
-            self.in_force.get(bf.DUTY_OFFSET),
-            self.in_force.get(bf.FEEDFORWARD_TABLE),
-        )
+    def _close_snapshots(self) -> None:
+        """Events recorded before the current stamp: what is in force at them is now known."""
+        for entry in reversed(self.pending):
+            if entry[1] is not None:
+                break
+            entry[1] = dict(self.in_force)
+
+    def _in_force(self, at_event: dict[str, Any]) -> InForce:
+        """What was in force at the event; a value first recorded after it counts from the start
+        (RunRecord.latest_before: "the last one recorded up to then, else the first")."""
+
+        def value(name: str) -> Any:
+            return at_event.get(name, self.first.get(name))
+
+        names = (bf.REFERENCE, bf.DUTY_TABLE, bf.DUTY_OFFSET, bf.FEEDFORWARD_TABLE)
+        return InForce(*(value(name) for name in names))
 
     # -- scoring --------------------------------------------------------------------------------
 
@@ -175,7 +185,8 @@ class RunStreamAnalysis:
         return self.flow.newest_s >= self.pending[1][0].start_time_s + grid.period_s
 
     def _score_first(self, last: bool) -> None:
-        event, in_force = self.pending.popleft()
+        event, at_event = self.pending.popleft()
+        in_force = self._in_force(self.in_force if at_event is None else at_event)
         grid = self.grid
         stop = self.pending[0][0].start_time_s if self.pending else event.start_time_s + grid.period_s
         if in_force.reference_lpm is None:
@@ -210,6 +221,7 @@ class RunStreamAnalysis:
             raise BagFormatError(f"{record.path}: no `reference` recorded: cannot compute errors")
         if self._ready_grid(final=True) is None:
             raise BagFormatError(f"{record.path}: fewer than 2 flow samples")
+        self._close_snapshots()
         while self.pending:
             self._score_first(last=len(self.pending) == 1)
         if not len(self.metrics):
