@@ -5,14 +5,25 @@ publisher latches, so the tables and the model are in the bag even when publishe
 recorder started), takes the serialized bytes as they come (no decode, except for `flow`,
 whose sample clock it checks for gaps), and writes them with pulsatile_pump.bag.BagWriter:
 small chunks, flushed every `flush_period_s`, so a SIGKILL loses at most that much; a clean
-stop (SIGINT/SIGTERM, or the node's close()) finishes the file and the metadata.yaml.
+stop (SIGINT/SIGTERM, or the node's close()) finishes the file and the metadata.yaml. Runs
+that last days split into files (`max_bagfile_duration_s`, `max_bagfile_size_bytes`, as
+rosbag2's options), so the writer's index, and the node's memory, stay those of one file.
 The run's parameters (the files in `run_files`: model, waveform, rig) and the software
 version go into the bag's custom_data and an MCAP metadata record `pulsatile_pump`.
+
+Nothing lost under load: a lockstep sim_pump runs as fast as the CPU allows, and a reliable
+keep-last queue of depth D drops the oldest message once D are waiting. So after writing
+`flow` the recorder acknowledges on `recorded` (at most every `ack_interval_s` of sample time,
+and on every flush) the sample time it has written up to, with its own random `recorder_id`;
+the lockstep pump stays within its `recorder_window_s` of the slowest acknowledgement (see
+sim_pump), so never more than that window is waiting in any queue. A real rig does not wait:
+there the reader queue (`reader_depth` messages per topic) is what absorbs a slow disk.
 """
 
 from __future__ import annotations
 
 import contextlib
+import random
 import time
 from pathlib import Path
 from typing import Any
@@ -68,14 +79,18 @@ SPECS = [
     ParamSpec(
         "run_files", [""], "files stored in the bag (model, waveform, rig parameter files)", read_only=True
     ),
+    ParamSpec("max_bagfile_duration_s", 0.0, "a new file starts once the current one spans more than this "
+              "(bag time, s; rosbag2's max_bagfile_duration); 0 = one file", 0.0, 1e9, read_only=True),
+    ParamSpec("max_bagfile_size_bytes", 0, "a new file starts once the current one holds more than this "
+              "(bytes; rosbag2's max_bagfile_size); 0 = no limit", 0, 2**62, read_only=True),
+    ParamSpec("reader_depth", 10000, "messages the reader queue holds per topic (10 000 = 8 min of flow "
+              "blocks at real time)", 10, 1_000_000, read_only=True),
+    ParamSpec("ack_interval_s", 0.05, "sample seconds of flow between acknowledgements on `recorded`, s",
+              0.001, 10.0, read_only=True),
 ]
 
 
-READER_DEPTH = 10000
-"""Messages the recorder's reader queue holds per topic (8 min of flow blocks at real time)."""
-
-
-def _reader_qos(offered: QoSProfile) -> QoSProfile:
+def _reader_qos(offered: QoSProfile, depth: int) -> QoSProfile:
     """The recorder's reader QoS: reliable and deep, so a burst (lockstep runs many times faster
     than real time) waits in the reader's queue instead of pushing out older samples.
 
@@ -86,7 +101,7 @@ def _reader_qos(offered: QoSProfile) -> QoSProfile:
         history=HistoryPolicy.KEEP_LAST,
         reliability=ReliabilityPolicy.RELIABLE,
         durability=offered.durability,
-        depth=max(int(offered.depth), READER_DEPTH)
+        depth=max(int(offered.depth), depth)
         if offered.durability != DurabilityPolicy.TRANSIENT_LOCAL
         else offered.depth,
     )
@@ -114,7 +129,12 @@ class BagRecorder(Node):
                     raise StartupError(f"bag_recorder: run_files entry {name!r} unreadable: {exc}") from None
         try:
             self.writer = BagWriter(
-                self.bag_path, int(self.params["chunk_size_bytes"]), self.params["compression"], custom
+                self.bag_path,
+                int(self.params["chunk_size_bytes"]),
+                self.params["compression"],
+                custom,
+                max_bagfile_duration_s=float(self.params["max_bagfile_duration_s"]),
+                max_bagfile_size_bytes=int(self.params["max_bagfile_size_bytes"]),
             )
         except (FileExistsError, OSError) as exc:
             raise StartupError(f"bag_recorder: {exc}") from None
@@ -123,7 +143,15 @@ class BagRecorder(Node):
         self.flow_gaps = 0
         self.flow_missing_samples = 0
         self._last_flow_t: float | None = None
+        self.recorder_id = random.getrandbits(48)  # exact in a float64 on the wire
+        self._written_until_s: float | None = None
+        self._acked_until_s: float | None = None
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
+        # only a recorder of `flow` acknowledges (a lockstep pump waits for every acknowledger)
+        records_flow = ri.FLOW in self.params["topics"]
+        self.ack_pub = (
+            self.create_publisher(Float64MultiArray, ri.RECORDED, ri.EVENT_QOS) if records_flow else None
+        )
         for relative in self.params["topics"]:
             msg_type, qos = TOPICS[relative]
             self._subscribe(relative, msg_type, qos)
@@ -147,13 +175,18 @@ class BagRecorder(Node):
         def on_message(data: bytes) -> None:
             self._record(holder["info"], relative, msg_type, data)
 
-        sub = self.create_subscription(msg_type, relative, on_message, _reader_qos(qos), raw=True)
+        reader_qos = _reader_qos(qos, int(self.params["reader_depth"]))
+        sub = self.create_subscription(msg_type, relative, on_message, reader_qos, raw=True)
         offered = qos_profile_dict(
             qos.reliability == ReliabilityPolicy.RELIABLE,
             qos.durability == DurabilityPolicy.TRANSIENT_LOCAL,
             qos.depth,
         )
-        holder["info"] = self.writer.add_topic(sub.topic_name, _type_name(msg_type), offered)
+        # the type's RIHS01 hash as the middleware has it (what rosbag2 records): our own endpoint's
+        own = self.get_subscriptions_info_by_topic(sub.topic_name)
+        hashes = [str(e.topic_type_hash) for e in own]
+        type_hash = next((h for h in hashes if h.startswith("RIHS01_")), "")
+        holder["info"] = self.writer.add_topic(sub.topic_name, _type_name(msg_type), offered, type_hash)
 
     def _record(self, info, relative: str, msg_type: type, data: bytes) -> None:
         if self.writer.closed or self.fatal:
@@ -166,6 +199,21 @@ class BagRecorder(Node):
             self._flush()
         if relative == ri.FLOW:
             self._check_flow(deserialize_message(data, msg_type))
+            interval = float(self.params["ack_interval_s"])
+            if self._acked_until_s is None or self._written_until_s - self._acked_until_s >= interval:
+                self._acknowledge()
+
+    def _acknowledge(self) -> None:
+        """Tell a lockstep pump how far the flow is written (its back-pressure, module docstring)."""
+        written = self._written_until_s
+        if self.ack_pub is None or written is None or written == self._acked_until_s:
+            return
+        self._acked_until_s = self._written_until_s
+        self.ack_pub.publish(ri.pack_labelled({
+            "recorder_id": float(self.recorder_id),
+            "sample_time_s": self._written_until_s,
+            "flow_samples": float(self.flow_samples),
+        }))
 
     def _check_flow(self, msg: Float64MultiArray) -> None:
         """Count samples and gaps on the sample clock (a gap = a step over 1.5 sample intervals)."""
@@ -184,6 +232,7 @@ class BagRecorder(Node):
                 self.flow_gaps += 1
                 self.flow_missing_samples += round(jump / dt) - 1
         self._last_flow_t = float(t[-1])
+        self._written_until_s = float(t[-1]) + (dt or 0.0)  # the block covers up to its next sample
 
     def _flush(self) -> None:
         self._last_flush = time.monotonic()
@@ -192,6 +241,7 @@ class BagRecorder(Node):
                 self.writer.flush()
             except OSError as exc:
                 self._fail(exc)
+            self._acknowledge()  # also what came since the last interval
 
     def _fail(self, exc: OSError) -> None:
         """Disk full (or any write error): stop recording cleanly and end the node with a reason.
@@ -218,6 +268,7 @@ class BagRecorder(Node):
             "state": "closed" if self.writer.closed else "recording",
             "bag": str(self.bag_path),
             "messages": self.writer.message_count,
+            "bag_files": len(self.writer.files),
             "flow_samples": self.flow_samples,
             "flow_gaps": self.flow_gaps,
             "flow_missing_samples": self.flow_missing_samples,
