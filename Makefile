@@ -9,7 +9,8 @@ PYTHON ?= python3
 VENV := $(CURDIR)/.venv
 STAMP := $(VENV)/.installed
 BUILD_STAMP := install/.built
-PKG_SOURCES := $(shell find src -name '*.py' -o -name 'package.xml' -o -name 'setup.cfg' 2>/dev/null) \
+PKG_SOURCES := $(shell find src -name '*.py' -o -name 'package.xml' -o -name 'setup.cfg' \
+                 -o -name '*.msg' -o -name '*.srv' -o -name 'CMakeLists.txt' 2>/dev/null) \
                $(shell find config src/pulsatile_pump/launch -type f 2>/dev/null)
 
 # DDS stays on loopback: every ROS process this Makefile starts inherits these.
@@ -28,17 +29,24 @@ all: build
 debs:
 	@tools/ensure_debs.sh
 
-$(STAMP): requirements.txt requirements.lock
+$(STAMP): requirements.txt requirements.lock tools/fix_wheel_cmake.py
 	@tools/ensure_debs.sh
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q -r requirements.txt -c requirements.lock
+	$(VENV)/bin/python tools/fix_wheel_cmake.py $(VENV)
 	@touch $@
 
 venv: $(STAMP)
 
+# The ros-jazzy wheels install their CMake packages into the venv: an ament_cmake package
+# (pulsatile_pump_interfaces) finds them through these two paths, as it finds /opt/ros/jazzy.
+WHEEL_PREFIX := export AMENT_PREFIX_PATH="$(VENV)$${AMENT_PREFIX_PATH:+:$$AMENT_PREFIX_PATH}" \
+                CMAKE_PREFIX_PATH="$(VENV)$${CMAKE_PREFIX_PATH:+:$$CMAKE_PREFIX_PATH}" &&
+
 $(BUILD_STAMP): $(STAMP) $(PKG_SOURCES) colcon.meta
-	source $(VENV)/bin/activate && colcon --log-base log build --symlink-install --base-paths src \
-	  --event-handlers console_direct-
+	$(VENV)/bin/python tools/fix_wheel_cmake.py $(VENV)
+	source $(VENV)/bin/activate && $(WHEEL_PREFIX) colcon --log-base log build --symlink-install \
+	  --base-paths src --event-handlers console_direct-
 	@touch $@
 
 build: $(BUILD_STAMP)

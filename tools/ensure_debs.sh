@@ -2,7 +2,7 @@
 # Install the Debian packages the build and tests need, when missing.
 # As root it runs apt-get; otherwise it prints the exact command to run and fails.
 set -euo pipefail
-DEBS=(gcc-avr avr-libc arduino-core-avr arduino-builder simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc g++)
+DEBS=(gcc-avr avr-libc arduino-core-avr arduino-builder simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc g++ cmake)
 missing=()
 for deb in "${DEBS[@]}"; do
   dpkg-query -W -f='${Status}' "$deb" 2>/dev/null | grep -q "install ok installed" || missing+=("$deb")
