@@ -48,3 +48,40 @@ def test_ament_index_finds_the_installed_package_and_its_share_files():
     assert (share / "config" / "waveforms" / "fistula_paper.yaml").exists()
     prefix = Path(get_package_prefix("pulsatile_pump"))
     assert (prefix / "lib" / "pulsatile_pump" / "sim_pump").exists()
+
+
+INTERFACES = REPO / "src" / "pulsatile_pump_interfaces"
+
+
+def test_interfaces_package_generates_every_message_and_service_it_ships():
+    root = ET.parse(INTERFACES / "package.xml").getroot()
+    assert root.find("export/build_type").text == "ament_cmake"
+    assert root.findtext("member_of_group") == "rosidl_interface_packages"
+    listed = set(re.findall(r'"((?:msg|srv)/\w+\.(?:msg|srv))"', (INTERFACES / "CMakeLists.txt").read_text()))
+    shipped = {str(p.relative_to(INTERFACES)) for p in INTERFACES.glob("*/*") if p.suffix in (".msg", ".srv")}
+    assert listed == shipped
+
+
+def test_fix_wheel_cmake_points_python_includes_at_this_venv_once(tmp_path):
+    import sys
+    import sysconfig
+
+    sys.path.insert(0, str(REPO / "tools"))
+    try:
+        import fix_wheel_cmake
+    finally:
+        sys.path.pop(0)
+    export = tmp_path / "share" / "std_msgs" / "cmake" / "export_std_msgs__rosidl_generator_pyExport.cmake"
+    export.parent.mkdir(parents=True)
+    other = 'INTERFACE_INCLUDE_DIRECTORIES "${_IMPORT_PREFIX}/include/std_msgs"'
+    manylinux = (
+        'INTERFACE_INCLUDE_DIRECTORIES "/opt/python/cp311-cp311/include/python3.11;'
+        '/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include"'
+    )
+    export.write_text("".join(f"set_target_properties(t PROPERTIES {line})\n" for line in (other, manylinux)))
+    assert fix_wheel_cmake.main(["fix", str(tmp_path)]) == 0
+    fixed = export.read_text()
+    assert other in fixed and "/opt/python" not in fixed
+    assert str(Path(sysconfig.get_paths()["include"]).resolve()) in fixed
+    fix_wheel_cmake.main(["fix", str(tmp_path)])
+    assert export.read_text() == fixed
