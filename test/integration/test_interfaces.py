@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 pytestmark = pytest.mark.ros
-ROS_DOMAIN_ID = 85
+ROS_DOMAIN_ID = 76
 PACKAGE = "pulsatile_pump_interfaces"
 HERE = Path(__file__).resolve().parent
 

@@ -35,6 +35,7 @@ from ..protocol.messages import Q15_FULL, PeriodEvent, Status, q15_to_duty
 from ..protocol.session import Limits, PumpSession
 from ..protocol.table import table_to_q15
 from .common import LatchedStop, ParameterGuard, ParamSpec, run_node
+from .diagnostics import DiagnosticsPublisher, Health
 
 SPECS = [
     ParamSpec("port", "/dev/ttyACM0", "serial device of the Arduino (the harness's pty link in tests)"),
@@ -106,6 +107,7 @@ class ArduinoBridge(LifecycleNode):
         self.create_service(Trigger, ri.RESUME_SERVICE, self._on_resume)
         self.create_service(SetBool, "save_standalone", self._on_save)
         self._status_timer = self.create_timer(self.params["status_period_s"], self._publish_status)
+        self.diagnostics = DiagnosticsPublisher(self, "serial link", self._health, self.params["port"])
         if self.params["autostart"]:
             self.trigger_configure()
             if self._state_id() == StateMsg.PRIMARY_STATE_INACTIVE:
@@ -328,6 +330,33 @@ class ArduinoBridge(LifecycleNode):
                 node=self.get_name(), state=self._state_label(), refusals=self._refusals,
                 last_refusal=self._last_refusal, stop_latched=self.latched_stop.latched, **summary,
             )
+        )
+
+    def _health(self) -> Health:
+        """/diagnostics: the serial link (frames, CRC errors, NACKs, reconnects) and the firmware."""
+        s = self.session.summary() if self.session is not None else {"connected": False}
+        link = s.get("link", {}).get("current_port", {})
+        device = s.get("device", {})
+        active = self._state_id() == StateMsg.PRIMARY_STATE_ACTIVE
+        return Health(
+            values={
+                "state": self._state_label(), "connected": s["connected"],
+                "firmware_version": s.get("firmware", {}).get("version", "unknown"),
+                "tx_frames": link.get("tx_frames", 0), "rx_frames": link.get("rx_frames", 0),
+                "stop_latched": self.latched_stop.latched, "last_error": s.get("last_error", ""),
+            },
+            faults={
+                "host_rx_errors": sum(link.get("rx_errors", {}).values()),
+                "device_rx_bad_crc": device.get("rx_bad_crc", 0),
+                "device_rx_bad_frame": device.get("rx_bad_frame", 0),
+                "nacks": sum(link.get("nacks", {}).values()), "retransmits": link.get("retransmits", 0),
+                "timeouts": link.get("timeouts", 0), "reconnects": s.get("reconnects", 0),
+                "firmware_resets": s.get("firmware_resets", 0),
+            },
+            error="" if s["connected"] or not active else (
+                f"no link to the firmware on {self.params['port']} ({s.get('last_error') or 'connecting'})"
+            ),
+            warning="stopped (latched): call resume" if self.latched_stop.latched else "",
         )
 
 

@@ -13,6 +13,7 @@ version go into the bag's custom_data and an MCAP metadata record `pulsatile_pum
 from __future__ import annotations
 
 import contextlib
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from .. import ros_interface as ri
 from ..bag.mcap_bag import BagWriter, _version, default_bag_name, qos_profile_dict
 from ..core.paths import bags_dir
 from .common import ParameterGuard, ParamSpec, StartupError, run_node
+from .diagnostics import DiagnosticsPublisher, Health
 
 TOPICS: dict[str, tuple[type, QoSProfile]] = {
     ri.FLOW: (Float64MultiArray, ri.STREAM_QOS),
@@ -47,6 +49,10 @@ TOPICS: dict[str, tuple[type, QoSProfile]] = {
 class RecordingFailed(StartupError):
     """Writing the bag failed (disk full): the node ends with this reason, exit code 2."""
 
+
+DISK_WARN_S = 3600.0
+"""/diagnostics warns when the disk fills within this time at the current write rate, s:
+an hour for someone to free space before recording stops."""
 
 SPECS = [
     ParamSpec(
@@ -134,6 +140,8 @@ class BagRecorder(Node):
         self._last_flush = time.monotonic()
         self.create_timer(self._flush_period_s, self._flush)
         self.create_timer(1.0, self._publish_status)
+        self._written = (time.monotonic(), 0)  # (wall s, bytes on disk) at the previous report
+        self.diagnostics = DiagnosticsPublisher(self, "recording", self._health, str(self.bag_path))
         self.get_logger().info(f"recording {len(self.params['topics'])} topics into {self.bag_path}")
 
     def _check(self, candidate: dict[str, Any]) -> None:
@@ -226,6 +234,25 @@ class BagRecorder(Node):
 
     def _publish_status(self) -> None:
         self.status_pub.publish(ri.status_message(**self.status()))
+
+    def _health(self) -> Health:
+        """/diagnostics: messages, bytes, drops and disk left; WARN when the disk fills within DISK_WARN_S."""
+        s = self.status()
+        now = time.monotonic()
+        size = sum(p.stat().st_size for p in self.bag_path.glob("*.mcap") if p.is_file())
+        (then, before), self._written = self._written, (now, size)
+        rate = (size - before) / (now - then) if now > then else 0.0
+        free = shutil.disk_usage(self.bag_path if self.bag_path.exists() else self.bag_path.parent).free
+        left_s = free / rate if rate > 0 else float("inf")
+        return Health(
+            values={
+                "state": s["state"], "messages": s["messages"], "flow_samples": s["flow_samples"],
+                "bytes": size, "write_rate_bytes_per_s": rate, "disk_free_bytes": free, "disk_left_s": left_s,
+            },
+            faults={"flow_gaps": s["flow_gaps"], "flow_missing_samples": s["flow_missing_samples"]},
+            error=self.fatal,
+            warning=f"disk full in {left_s / 60:.0f} min at {rate:.0f} B/s" if left_s < DISK_WARN_S else "",
+        )
 
     def close(self) -> None:
         """Finish the bag (summary, metadata.yaml); prints where it is and what it holds."""

@@ -27,6 +27,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from .. import ros_interface as ri
 from .common import ParameterGuard, ParamSpec, run_node
+from .diagnostics import DiagnosticsPublisher, Health
 
 NI_DAQMX_HELP = (
     "the NI-DAQmx driver runtime is not installed. Install NI-DAQmx (Linux: the ni-daqmx "
@@ -190,6 +191,9 @@ class FlowSensor(LifecycleNode):
         self.period_pub = self.create_lifecycle_publisher(Float64MultiArray, ri.PERIOD_START, ri.EVENT_QOS)
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
         self.create_timer(1.0, self._publish_status)
+        self._rate_window = (time.monotonic(), 0)  # (wall s, samples) at the previous report
+        hardware = self.params["device_channel"] if self.params["source"] == "daq" else "sim/analog"
+        self.diagnostics = DiagnosticsPublisher(self, "acquisition", self._health, hardware)
         self.failed_to_start = False
         if self.params["autostart"]:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
@@ -305,6 +309,31 @@ class FlowSensor(LifecycleNode):
                 periods=self.periods,
                 last_error=self.last_error,
             )
+        )
+        self.diagnostics.tick()
+
+    def _health(self) -> Health:
+        """/diagnostics: the DAQ's delivered rate against its clock; an overrun ends the read (ERROR).
+
+        Reads come in whole blocks, so over W wall seconds a DAQ at rate r delivers r W samples
+        to within a block at each end of the window; fewer means the acquisition falls behind.
+        """
+        now, samples = time.monotonic(), self.samples
+        (then, before), self._rate_window = self._rate_window, (now, samples)
+        rate, block = float(self.params["sample_rate_hz"]), int(self.params["block_size"])
+        measured = (samples - before) / (now - then) if now > then else 0.0
+        behind = (
+            self.params["source"] == "daq" and self._thread is not None and now - then >= 0.5
+            and samples - before < rate * (now - then) - 2 * block
+        )
+        return Health(
+            values={
+                "source": self.params["source"], "samples": samples, "periods": self.periods,
+                "sample_rate_hz": rate, "delivered_rate_hz": measured,
+                "state": "active" if self._thread else "inactive",
+            },
+            error=self.last_error,
+            warning=f"DAQ delivers {measured:.0f} of {rate:.0f} samples/s" if behind else "",
         )
 
     def close(self) -> None:

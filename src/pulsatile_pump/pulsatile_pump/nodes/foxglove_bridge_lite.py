@@ -21,6 +21,7 @@ from .. import ros_interface as ri
 from ..analysis.foxglove_view import FoxgloveView
 from ..core.errors import PumpConfigError
 from .common import ParameterGuard, ParamSpec, StartupError, run_node
+from .diagnostics import DiagnosticsPublisher, Health
 
 SPECS = [
     ParamSpec(
@@ -59,6 +60,9 @@ class FoxgloveBridgeLite(Node):
         self.create_subscription(Float64MultiArray, ri.REFERENCE, self._on_reference, ri.LATCHED_QOS)
         self.create_subscription(Float64MultiArray, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
         self.create_subscription(String, ri.STATUS, self._on_status, ri.EVENT_QOS)
+        self.diagnostics = DiagnosticsPublisher(
+            self, "live view", lambda: Health({"host": self.params["host"], "port": self.port})
+        )
         self.get_logger().info(f"Foxglove WebSocket server on ws://{self.params['host']}:{self.server.port}")
 
     @property

@@ -32,6 +32,7 @@ from ..core.period_check import PeriodCheckConfig, assemble_period, check_period
 from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
+from .diagnostics import DiagnosticsPublisher, Health
 from .run_config import control_specs, make_controller, model_specs, waveform_specs
 
 SPECS = [
@@ -113,6 +114,7 @@ class RunToRunSupervisor(Node):
         self.create_subscription(Float64MultiArray, ri.PERIOD_START, self._on_period_start, ri.EVENT_QOS)
         self.create_subscription(String, ri.MODEL, self._on_model, ri.LATCHED_QOS)
         self.create_timer(1.0, self._publish_status)
+        self.diagnostics = DiagnosticsPublisher(self, "learning", self._health)
         self._publish_opening(-1)
 
     # -- configuration --------------------------------------------------------------------
@@ -353,6 +355,27 @@ class RunToRunSupervisor(Node):
                 refusals=self.params.refusals,
                 last_error=self.last_error or self.params.last_refusal,
             )
+        )
+
+    def _health(self) -> Health:
+        """/diagnostics: what the controller has learned (its state()) and the periods it refused.
+
+        A controller whose state() names a `model_advice` (the model does not match the rig)
+        turns it into a warning.
+        """
+        state = self.controller.state()
+        return Health(
+            values={
+                "controller": self.params["controller"],
+                "update_mode": "offset" if self.offset_mode else "table",
+                "periods_done": self.periods_done, "pending_periods": len(self._pending),
+                **{f"controller.{k}": v for k, v in state.items()},
+            },
+            faults={
+                "skipped_periods": self.skipped_periods, "incomplete_periods": self.incomplete_periods,
+                "clock_restarts": self.clock_restarts, "refusals": self.params.refusals,
+            },
+            warning=str(state.get("model_advice", "") or ""),
         )
 
 

@@ -43,6 +43,7 @@ from .common import (
     run_node,
     specs_from_values,
 )
+from .diagnostics import DiagnosticsPublisher, Health
 
 SIM_ANALOG_TOPIC = "sim/analog"
 SYNC_HIGH_VOLTS = 5.0
@@ -164,6 +165,7 @@ class SimPump(Node):
         # status goes out from the simulation thread (every wall second): measured here, the
         # events executor does not fire timers while another Python thread is busy
         self._next_status = 0.0
+        self.diagnostics = DiagnosticsPublisher(self, "simulated rig", self._health, hardware_id="simulated")
         self._thread = threading.Thread(target=self._run, name="sim_pump", daemon=True)
         self._thread.start()
 
@@ -512,6 +514,17 @@ class SimPump(Node):
 
     def _publish_status(self) -> None:
         self.status_pub.publish(ri.status_message(**self.status()))
+        self.diagnostics.tick()
+
+    def _health(self) -> Health:
+        """/diagnostics: the simulated rig's clock and the lockstep handshake."""
+        s = self.status()
+        keys = ("state", "mode", "sample_index", "time_s", "periods_played", "speed_x_real_time")
+        return Health(
+            values={k: s[k] for k in keys},
+            faults={"lockstep_timeouts": self.lockstep_timeouts},
+            warning="stopped (latched): call resume" if self.latched_stop.latched else "",
+        )
 
     def close(self) -> None:
         """Stop the simulation thread (duty 0 is implied: no more samples)."""

@@ -19,6 +19,7 @@ from std_msgs.msg import Float64MultiArray, String
 from .. import ros_interface as ri
 from ..core.yaml_io import unflatten
 from .common import ParameterGuard, run_node
+from .diagnostics import DiagnosticsPublisher, Health
 from .run_config import control_specs, feedforward_table, model_specs, waveform_specs
 
 
@@ -44,6 +45,7 @@ class TrajectoryGenerator(Node):
             validate=self._check,
             on_change=self._publish,
         )
+        self.diagnostics = DiagnosticsPublisher(self, "tables", self._health)
         self._publish(set())
 
     def _check(self, candidate: dict[str, Any]) -> None:
@@ -72,6 +74,10 @@ class TrajectoryGenerator(Node):
         self.get_logger().info(
             f"published reference and feed-forward ({duty.size} samples, {negative} below duty_min)"
         )
+
+    def _health(self) -> Health:
+        """/diagnostics: tables published; a refused parameter change warns for one report."""
+        return Health({"publications": self.publications}, {"refusals": self.params.refusals})
 
 
 def main(args: list[str] | None = None) -> int:
