@@ -22,11 +22,13 @@ from pathlib import Path
 
 from ..core.closed_loop import error_table, run_closed_loop
 from ..core.control.paper_mode import PaperModeController
+from ..core.errors import InfeasibleWaveformError, PumpConfigError
 from ..core.metrics import PAPER_MAX_ERROR_PCT, PAPER_MEAN_ERROR_PCT
 from ..core.model import PumpModel
 from ..core.paths import bags_dir, config_file
 from ..core.rig import SimulatedRig
 from ..core.waveform import FourierWaveform
+from .file_checks import check_files
 
 
 def _say(text: str) -> None:
@@ -198,6 +200,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.periods < 1:
         parser.error("--periods must be >= 1")
+    try:  # every file first: nothing is identified or started for a run that cannot go
+        check_files(model=args.model or None, rig=args.rig, waveform=args.waveform, ros_parameter_files=True)
+    except (PumpConfigError, InfeasibleWaveformError) as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 2
     if args.core:
         return run_core(args)
 

@@ -37,6 +37,7 @@ from ..core.identification.programme import trim_idle
 from ..core.model import Actuator, PumpModel
 from ..core.paths import bags_dir, config_file
 from ..core.rig import SimulatedRig
+from .file_checks import check_files
 
 LPM_PER_M3S = 60000.0
 """l/min per m³/s (as ros_interface, which this ROS-free path does not import)."""
@@ -356,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `identify` console script."""
     args = build_parser().parse_args(argv)
     try:
-        config = IdentificationConfig.load(args.config)
+        config = check_files(rig=args.rig if args.sim else None, identification=args.config).identification
         if args.sim:
             result, source = from_sim(args, config), f"simulated rig {args.rig}"
         elif args.from_bag:

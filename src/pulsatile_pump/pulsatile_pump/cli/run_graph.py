@@ -26,7 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from ..bag.mcap_bag import default_bag_name
+from ..core.errors import InfeasibleWaveformError, PumpConfigError
 from ..core.paths import bags_dir, config_file
+from .file_checks import CheckedFiles, check_files
 
 NODE_MODULE = "pulsatile_pump.nodes.{}"
 CLEAN_EXIT = (0, -signal.SIGTERM)
@@ -87,6 +89,24 @@ class Graph:
         self.exit_codes: dict[str, int] = {}
         self.final_status: dict[str, dict[str, Any]] = {}
         """The last `status` of each node before the stop (filled by run())."""
+        self.checked_files: CheckedFiles | None = None
+
+    def check_files(self) -> CheckedFiles:
+        """Read and check every file the nodes will get, before any starts (cli/file_checks.py)."""
+        if self.checked_files is None:
+            given: dict[str, list[str]] = {}
+            for node in self.node_names():
+                for path in self.parameters(node)[0]:
+                    given.setdefault(str(path), []).append(node)
+            self.checked_files = check_files(
+                model=self.model_file,
+                rig=self.rig_file if self.options.sim else None,
+                waveform=self.waveform_file,
+                parameters=given,
+                namespace=self.options.namespace,
+                ros_parameter_files=True,
+            )
+        return self.checked_files
 
     # -- commands -----------------------------------------------------------------------------
 
@@ -167,6 +187,7 @@ class Graph:
         before_pump() runs between the flow sensor and the pump (a lockstep pump runs tens of
         times faster than real time: the sensor's flow must reach the recorder from the start).
         """
+        self.check_files()
         self.log_dir.mkdir(parents=True, exist_ok=True)
         rig_nodes = ("flow_sensor", "arduino_bridge", "sim_pump")  # the sensor before the pump
         for node in [n for n in self.node_names() if n not in rig_nodes]:
@@ -334,6 +355,7 @@ def run(
 
     default_to_loopback()
     graph = Graph(options)
+    graph.check_files()  # a bad file is refused before anything starts
     monitor = GraphMonitor(options.namespace)
     interrupted = False
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -448,7 +470,11 @@ def main(argv: list[str] | None = None) -> int:
         sim_sensor=args.sim_sensor,
         log_dir=args.log_dir,
     )
-    rows, graph = run(options, args.timeout)
+    try:
+        rows, graph = run(options, args.timeout)
+    except (PumpConfigError, InfeasibleWaveformError) as exc:
+        print(f"run_graph: error: {exc}", file=sys.stderr)
+        return 2
     return 0 if rows and not any(c not in CLEAN_EXIT for c in graph.exit_codes.values()) else 1
 
 

@@ -37,6 +37,7 @@ from ..protocol.sdtable import (
     from_duty,
     rate_ok,
 )
+from .file_checks import check_files
 
 REFUSED = 1
 BAD_INPUT = 2
@@ -127,7 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
+    try:  # `read` takes a binary table (checked by its reader); `write` a model and a waveform
+        check_files(model=getattr(args, "model", None), waveform=getattr(args, "waveform", None))
         return args.run(args)
     except (PumpConfigError, InfeasibleWaveformError, SdTableError, OSError, ValueError) as err:
         print(f"sdcard: {err}", file=sys.stderr)

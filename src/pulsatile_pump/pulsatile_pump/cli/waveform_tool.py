@@ -27,6 +27,7 @@ from ..core.errors import InfeasibleWaveformError, PumpConfigError
 from ..core.model import PumpModel
 from ..core.paths import config_file
 from ..core.waveform import FourierWaveform
+from .file_checks import check_files
 
 INFEASIBLE = 1
 BAD_INPUT = 2
@@ -195,7 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `waveform_tool` console script."""
     args = build_parser().parse_args(argv)
-    try:
+    try:  # the fit's CSV is read by the fit; infeasibility is what `check` reports, not a bad file
+        model, waveform = getattr(args, "model", None), getattr(args, "waveform", None)
+        check_files(model=model, waveform=waveform, feasible=False)
         return args.run(args)
     except (PumpConfigError, InfeasibleWaveformError) as exc:
         print(f"waveform_tool: error: {exc}", file=sys.stderr)

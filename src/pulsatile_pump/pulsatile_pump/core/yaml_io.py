@@ -30,6 +30,17 @@ class _NoAliasLoader(yaml.SafeLoader):
         return super().compose_node(parent, index)
 
 
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """What is wrong and on which line, e.g. "expected ',' or ']' at line 4, column 1"."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None)
+    if mark is None or not problem:
+        return str(exc).replace("\n", " ")
+    context, context_mark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
+    opening = f"{context} from line {context_mark.line + 1}: " if context and context_mark else ""
+    return f"{opening}{problem} at line {mark.line + 1}, column {mark.column + 1}"
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """Load a YAML mapping, with a clear error for a missing, malformed or non-mapping file."""
     path = Path(path)
@@ -43,7 +54,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     try:
         data = yaml.load(text, Loader=_NoAliasLoader)
     except yaml.YAMLError as exc:
-        raise PumpConfigError("file", str(path), f"valid YAML ({exc})".replace("\n", " ")) from exc
+        raise PumpConfigError("file", str(path), f"valid YAML ({_yaml_problem(exc)})") from exc
     if not isinstance(data, dict):
         raise PumpConfigError("file", str(path), "a YAML mapping at the top level")
     return data
