@@ -191,12 +191,19 @@ def test_graph_with_ilc_equals_core_closed_loop(ros_env, rclpy_context, tmp_path
 
 def test_run_graph_stops_when_a_node_cannot_start(ros_env, rclpy_context, tmp_path):
     from pulsatile_pump.cli.run_graph import GraphOptions, run
+    from pulsatile_pump.core.errors import PumpConfigError
 
     bad_model = tmp_path / "model.yaml"
     bad_model.write_text("/**:\n  ros__parameters:\n    model:\n      denominator: [1.0, -1.0]\n")
+    with pytest.raises(PumpConfigError, match="model.yaml"):  # a bad file: refused before any node starts
+        run(GraphOptions(periods=3, model_file=str(bad_model), record=False, log_dir=str(tmp_path / "l0")))
+    assert not (tmp_path / "l0").exists()
+
+    unstable = {"model.denominator": [1.0, -1.0]}  # given past the file checks: the node itself refuses it
     started = __import__("time").monotonic()
     rows, graph = run(
-        GraphOptions(periods=3, model_file=str(bad_model), record=False, bag_path=str(tmp_path / "bad")),
+        GraphOptions(periods=3, record=False, bag_path=str(tmp_path / "bad"),
+                     node_parameters={"trajectory_generator": unstable, "run_to_run_supervisor": unstable}),
         timeout_s=120.0,
         quiet=True,
     )
