@@ -22,7 +22,7 @@ export PYTHONDONTWRITEBYTECODE := 1
 NODE_BIN := $(CURDIR)/install/pulsatile_pump/lib/pulsatile_pump
 IN_WS := source $(VENV)/bin/activate && source install/setup.sh && export PATH="$(NODE_BIN):$$PATH" &&
 
-.PHONY: all venv debs build firmware demo test test-fast lint bench sample-bags clean
+.PHONY: all venv debs build firmware live-client demo test test-fast lint bench sample-bags clean
 
 all: build
 
@@ -54,10 +54,19 @@ build: $(BUILD_STAMP)
 firmware: $(STAMP)
 	$(MAKE) -C firmware
 
+# The live view's test client (npm @foxglove/ws-protocol, pinned by package-lock.json).
+LIVE_CLIENT := test/live_client/node_modules/.package-lock.json
+$(LIVE_CLIENT): test/live_client/package.json test/live_client/package-lock.json
+	@tools/ensure_node.sh
+	npm ci --prefix test/live_client --no-audit --no-fund
+	@touch $@
+
+live-client: $(LIVE_CLIENT)
+
 demo: build
 	$(IN_WS) demo
 
-test: build firmware
+test: build firmware live-client
 	$(IN_WS) python -m pytest test
 
 test-fast: build

@@ -85,3 +85,11 @@ def test_fix_wheel_cmake_points_python_includes_at_this_venv_once(tmp_path):
     assert str(Path(sysconfig.get_paths()["include"]).resolve()) in fixed
     fix_wheel_cmake.main(["fix", str(tmp_path)])
     assert export.read_text() == fixed
+
+
+def test_period_metrics_message_has_the_supervisors_fields_in_order():
+    from pulsatile_pump.core.metrics import PERIOD_METRIC_FIELDS
+
+    text = (INTERFACES / "msg" / "PeriodMetrics.msg").read_text()
+    fields = [line.split()[1] for line in text.splitlines() if line and not line.startswith("#")]
+    assert fields == ["header", *PERIOD_METRIC_FIELDS]

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from ..core.metrics import PERIOD_METRIC_FIELDS
+
 FLOW_CHANNEL = "/pump/flow"
 DUTY_CHANNEL = "/pump/duty"
 METRICS_CHANNEL = "/pump/period_metrics"
@@ -30,7 +32,41 @@ DUTY_SCHEMA = {
     "type": "object",
     "properties": {"t_s": _NUMBER, "duty": _NUMBER, "duty_min": _NUMBER, "duty_max": _NUMBER},
 }
-OPEN_SCHEMA = {"type": "object"}
+METRICS_SCHEMA = {
+    "title": "pulsatile_pump period_metrics",
+    "type": "object",
+    "properties": {
+        name: {"type": ["number", "null"], "description": meaning}  # null: NaN (no value this period)
+        for name, meaning in PERIOD_METRIC_FIELDS.items()
+    },
+}
+STATUS_SCHEMA = {
+    "title": "pulsatile_pump status",
+    "type": "object",
+    "properties": {
+        "node": {"type": "string", "description": "the node reporting"},
+        "state": {"type": "string", "description": "what the node is doing (e.g. running, recording)"},
+        "last_error": {"type": "string", "description": "the last problem the node met, empty when none"},
+        "refusals": {"type": "integer", "description": "parameter changes refused"},
+        "text": {"type": "string", "description": "a status that was not a JSON object, as sent"},
+    },
+    "additionalProperties": {
+        "description": "the node's own counters (docs/INTERFACE.md, `status`)",
+        "type": ["number", "string", "boolean", "object", "array", "null"],
+    },
+}
+
+
+def json_safe(value: Any) -> Any:
+    """NaN and infinities as null: the SDK writes them as NaN, which no JSON parser (Foxglove's,
+    a browser's JSON.parse) accepts, so the whole message would be lost."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
 
 
 class FoxgloveView:
@@ -51,8 +87,8 @@ class FoxgloveView:
         kwargs = {"message_encoding": "json", "context": self.context}
         self.flow = foxglove.Channel(FLOW_CHANNEL, schema=FLOW_SCHEMA, **kwargs)
         self.duty = foxglove.Channel(DUTY_CHANNEL, schema=DUTY_SCHEMA, **kwargs)
-        self.metrics = foxglove.Channel(METRICS_CHANNEL, schema=OPEN_SCHEMA, **kwargs)
-        self.status_channel = foxglove.Channel(STATUS_CHANNEL, schema=OPEN_SCHEMA, **kwargs)
+        self.metrics = foxglove.Channel(METRICS_CHANNEL, schema=METRICS_SCHEMA, **kwargs)
+        self.status_channel = foxglove.Channel(STATUS_CHANNEL, schema=STATUS_SCHEMA, **kwargs)
         self.reference_lpm: np.ndarray | None = None
         self.period_s: float | None = None
         self.period_start_s: float | None = None
@@ -106,13 +142,13 @@ class FoxgloveView:
         return int(t.size)
 
     def period_metrics(self, values: Mapping[str, float], log_time_ns: int | None = None) -> None:
-        """The supervisor's metrics of one period."""
-        self.metrics.log({k: float(v) for k, v in values.items()}, log_time=log_time_ns)
+        """The supervisor's metrics of one period (NaN, a field the period has none of, as null)."""
+        self.metrics.log(json_safe({k: float(v) for k, v in values.items()}), log_time=log_time_ns)
 
     def status(self, values: Mapping[str, Any] | str, log_time_ns: int | None = None) -> None:
         """A node's status report."""
         message = dict(values) if isinstance(values, Mapping) else {"text": str(values)}
-        self.status_channel.log(message, log_time=log_time_ns)
+        self.status_channel.log(json_safe(message), log_time=log_time_ns)
 
     # -- helpers -------------------------------------------------------------------------
 

@@ -81,3 +81,24 @@ def period_error(
         rms_lpm=float(np.sqrt(np.mean((filtered - reference) ** 2))),
         mean_flow_error_lpm=float(measured.mean() - reference.mean()),
     )
+
+
+PERIOD_METRIC_FIELDS: dict[str, str] = {
+    "period_index": "period counted by the rig; -1 announces a controller's opening table",
+    "start_time_s": "start of the period on the rig's clock, s",
+    "mean_pct": "mean |error| over the period, % of the reference (the paper's metric)",
+    "max_pct": "largest |error| over the period, % of the reference",
+    "t_max_s": "time of the largest error within the period, s",
+    "rms_lpm": "root-mean-square error, l/min",
+    "mean_flow_error_lpm": "mean flow minus mean reference, l/min",
+    "offset_duty": "run-to-run offset the controller holds after the period, duty fraction",
+    "samples": "samples of the period that arrived",
+    "complete": "1 when every sample of the period arrived",
+    "learned": "1 when the controller learned from the period (every check passed)",
+    "compute_ms": "time to score the period and compute the update, ms",
+    "table_sequence": "duty_table messages sent once this period's update is out",
+    "offset_sequence": "duty_offset messages sent once this period's update is out",
+}
+"""What the supervisor publishes per period on `period_metrics`, in order, with units: one list
+for the supervisor, the live view's schema and pulsatile_pump_interfaces/PeriodMetrics."""
+

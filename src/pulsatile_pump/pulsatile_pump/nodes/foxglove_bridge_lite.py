@@ -1,9 +1,11 @@
 """foxglove_bridge_lite: watch a run live in Foxglove (flow vs target, duty, per-period error).
 
 A small ROS 2 node: it subscribes to the contract's topics (docs/INTERFACE.md) and serves the
-analysis' Foxglove view (analysis/foxglove_view.py) on foxglove-sdk's WebSocket server. The
-server binds to 127.0.0.1 unless `host` says otherwise, so a rig's data stays on the machine;
-open Foxglove, connect to ws://127.0.0.1:8765 and load config/foxglove_layout.json.
+analysis' Foxglove view (analysis/foxglove_view.py) on foxglove-sdk's WebSocket server, behind
+a small front (subprotocol_front.py) so clients that speak only `foxglove.websocket.v1` (the
+npm @foxglove/ws-protocol client, older Lichtblick) connect as well as those that speak
+`foxglove.sdk.v1` (Foxglove). It binds to 127.0.0.1 unless `host` says otherwise, so a rig's
+data stays on the machine; connect to ws://127.0.0.1:8765 and load config/foxglove_layout.json.
 
     python -m pulsatile_pump.nodes.foxglove_bridge_lite --ros-args -p port:=8765 -p decimate:=10
 """
@@ -22,6 +24,7 @@ from ..analysis.foxglove_view import FoxgloveView
 from ..core.errors import PumpConfigError
 from .common import ParameterGuard, ParamSpec, StartupError, run_node
 from .diagnostics import DiagnosticsPublisher, Health
+from .subprotocol_front import SubprotocolFront
 
 SPECS = [
     ParamSpec(
@@ -43,13 +46,11 @@ class FoxgloveBridgeLite(Node):
 
         self.fox_context = foxglove.Context()
         self.view = FoxgloveView(self.fox_context, self.params["decimate"])
-        try:
+        try:  # the SDK on a free loopback port; clients reach it through the front
             self.server = foxglove.start_server(
-                name="pulsatile_pump",
-                host=self.params["host"],
-                port=self.params["port"],
-                context=self.fox_context,
+                name="pulsatile_pump", host="127.0.0.1", port=0, context=self.fox_context
             )
+            self.front = SubprotocolFront(self.params["host"], self.params["port"], self.server.port)
         except Exception as exc:
             raise StartupError(
                 f"cannot serve on {self.params['host']}:{self.params['port']}: {exc}"
@@ -61,14 +62,16 @@ class FoxgloveBridgeLite(Node):
         self.create_subscription(Float64MultiArray, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
         self.create_subscription(String, ri.STATUS, self._on_status, ri.EVENT_QOS)
         self.diagnostics = DiagnosticsPublisher(
-            self, "live view", lambda: Health({"host": self.params["host"], "port": self.port})
+            self, "live view", lambda: Health({"host": self.params["host"], "port": self.port,
+                                               "connections": self.front.connections,
+                                               "websocket_v1_connections": self.front.translated})
         )
-        self.get_logger().info(f"Foxglove WebSocket server on ws://{self.params['host']}:{self.server.port}")
+        self.get_logger().info(f"Foxglove WebSocket server on ws://{self.params['host']}:{self.port}")
 
     @property
     def port(self) -> int:
-        """The port actually bound (useful with port 0)."""
-        return int(self.server.port)
+        """The port clients connect to (the one bound, useful with port 0)."""
+        return self.front.port
 
     def _on_change(self, names: set[str]) -> None:
         if "decimate" in names:
@@ -118,7 +121,8 @@ class FoxgloveBridgeLite(Node):
         self.view.status(value if isinstance(value, dict) else {"text": str(value)}, self._now_ns())
 
     def close(self) -> None:
-        """Stop the WebSocket server."""
+        """Stop the front and the WebSocket server."""
+        self.front.close()
         self.server.stop()
 
 

@@ -27,7 +27,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, String
 
 from .. import ros_interface as ri
-from ..core.metrics import period_error
+from ..core.metrics import PERIOD_METRIC_FIELDS, period_error
 from ..core.period_check import PeriodCheckConfig, assemble_period, check_period, fill_missing
 from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
@@ -61,22 +61,7 @@ SPECS = [
               "(realtime sim_pump, Arduino)", 0, 3),
 ]
 
-METRIC_LABELS = (
-    "period_index",
-    "start_time_s",
-    "mean_pct",
-    "max_pct",
-    "t_max_s",
-    "rms_lpm",
-    "mean_flow_error_lpm",
-    "offset_duty",
-    "samples",
-    "complete",
-    "learned",
-    "compute_ms",
-    "table_sequence",
-    "offset_sequence",
-)
+METRIC_LABELS = tuple(PERIOD_METRIC_FIELDS)
 
 
 class RunToRunSupervisor(Node):
