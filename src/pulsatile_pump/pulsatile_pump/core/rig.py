@@ -22,7 +22,11 @@ from scipy import signal
 from .errors import PumpConfigError, require_range
 from .model import PumpModel
 from .sensor import MAX_SENSOR_DELAY_S, SensorDynamics, SensorLine
+from .windkessel import Windkessel, WindkesselLine
 from .yaml_io import dataclass_from_parameters, read_ros_parameters, write_ros_parameters
+
+LPM_PER_M3S = 60000.0
+"""l/min per m^3/s: the windkessel is in SI, the rig's flow in l/min."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +42,12 @@ class RigConfig:
     gain_drift_fraction: float = 0.0
     gain_drift_time_constant_s: float = 600.0
     seed: int = 0
+    windkessel_resistance_pa_s_per_m3: float = 0.0
+    """Downstream load (core/windkessel.py): peripheral resistance; 0 = no pressure output."""
+    windkessel_compliance_m3_per_pa: float = 0.0
+    windkessel_characteristic_impedance_pa_s_per_m3: float = 0.0
+    """0 = the two-element windkessel."""
+    windkessel_outflow_pressure_pa: float = 0.0
 
     def __post_init__(self) -> None:
         require_range("rig.sample_rate_hz", self.sample_rate_hz, 10.0, 100000.0)
@@ -55,6 +65,18 @@ class RigConfig:
         )
         if int(self.seed) != self.seed or self.seed < 0:
             raise PumpConfigError("rig.seed", self.seed, "an integer >= 0")
+        try:
+            self.windkessel  # noqa: B018 - built to check its fields
+        except PumpConfigError as exc:
+            raise PumpConfigError(f"rig.windkessel_{exc.field}", exc.value, exc.allowed) from None
+
+    @property
+    def windkessel(self) -> Windkessel | None:
+        """The downstream windkessel, or None when every windkessel_* field is 0 (the default)."""
+        names = ("resistance_pa_s_per_m3", "compliance_m3_per_pa",
+                 "characteristic_impedance_pa_s_per_m3", "outflow_pressure_pa")
+        values = {name: getattr(self, f"windkessel_{name}") for name in names}
+        return None if not any(values.values()) else Windkessel(**values)
 
     @property
     def sensor(self) -> SensorDynamics:
@@ -87,6 +109,7 @@ class RigBlock:
     flow_lpm: np.ndarray  # what the flow sensor reports
     true_flow_lpm: np.ndarray  # the flow before the sensor (for benchmarks)
     duty_applied: np.ndarray  # duty after the firmware's limits and quantisation
+    pressure_pa: np.ndarray | None = None  # the windkessel's inlet pressure, when the rig has one
 
 
 class SimulatedRig:
@@ -100,6 +123,8 @@ class SimulatedRig:
         self._plant_b = np.atleast_1d(np.squeeze(b))
         self._plant_a = np.atleast_1d(np.squeeze(a))
         self._sensor = SensorLine(self.config.sensor, self.config.sample_rate_hz)
+        load = self.config.windkessel
+        self._load = WindkesselLine(load, self.config.sample_rate_hz) if load is not None else None
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -108,6 +133,8 @@ class SimulatedRig:
         self._plant_state = np.zeros(max(self._plant_a.size, self._plant_b.size) - 1)
         q_rest = float(self.plant.nonlinearity.physical_flow(np.zeros(1))[0])
         self._sensor.reset(q_rest)
+        if self._load is not None:
+            self._load.reset(q_rest / LPM_PER_M3S)
         self._samples = 0
 
     @property
@@ -157,7 +184,8 @@ class SimulatedRig:
         if self.config.noise_rms_lpm > 0.0:
             measured = measured + self.config.noise_rms_lpm * self._rng.standard_normal(duty.size)
         self._samples += duty.size
-        return RigBlock(t, measured, true_flow, applied)
+        pressure = self._load.run(true_flow / LPM_PER_M3S) if self._load is not None else None
+        return RigBlock(t, measured, true_flow, applied, pressure)
 
     # -- files ----------------------------------------------------------------------------
 
