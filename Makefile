@@ -56,8 +56,7 @@ firmware: $(STAMP)
 
 # The live view's test client (npm @foxglove/ws-protocol, pinned by package-lock.json).
 LIVE_CLIENT := test/live_client/node_modules/.package-lock.json
-$(LIVE_CLIENT): test/live_client/package.json test/live_client/package-lock.json
-	@tools/ensure_node.sh
+$(LIVE_CLIENT): $(STAMP) test/live_client/package.json test/live_client/package-lock.json
 	npm ci --prefix test/live_client --no-audit --no-fund
 	@touch $@
 

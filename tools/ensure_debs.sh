@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Install the Debian packages the build and tests need, when missing.
+# Install the Debian packages the build and tests need, when missing (cmake: pulsatile_pump_interfaces).
 # As root it runs apt-get; otherwise it prints the exact command to run and fails.
 set -euo pipefail
 DEBS=(gcc-avr avr-libc arduino-core-avr arduino-builder simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config make gcc g++ cmake)
@@ -7,6 +7,11 @@ missing=()
 for deb in "${DEBS[@]}"; do
   dpkg-query -W -f='${Status}' "$deb" 2>/dev/null | grep -q "install ok installed" || missing+=("$deb")
 done
+# Node.js + npm for the live-view client test (test/live_client): any node >= 18 will do, and a
+# node from elsewhere (nodesource) carries its own npm, so look for the commands, not the debs.
+if ! command -v node >/dev/null || ! command -v npm >/dev/null; then
+  missing+=(nodejs npm)
+fi
 [ ${#missing[@]} -eq 0 ] && exit 0
 cmd="apt-get install -y --no-install-recommends ${missing[*]}"
 if [ "$(id -u)" -eq 0 ]; then

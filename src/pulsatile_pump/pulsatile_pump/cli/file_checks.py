@@ -156,31 +156,6 @@ def _matches(pattern: str, node_name: str) -> bool:
     return re.fullmatch(regex or "/", node_name) is not None
 
 
-def node_specs() -> dict[str, list]:
-    """Every node's ParamSpecs, by node name (imports the nodes, hence rclpy)."""
-    from ..nodes import (
-        arduino_bridge,
-        bag_recorder,
-        flow_sensor,
-        foxglove_bridge_lite,
-        run_to_run_supervisor,
-        sim_pump,
-        trajectory_generator,  # noqa: F401 - its specs are the shared ones below
-    )
-    from ..nodes.run_config import control_specs, model_specs, waveform_specs
-
-    shared = waveform_specs() + model_specs() + control_specs()
-    return {
-        "sim_pump": sim_pump.SPECS + sim_pump.plant_and_rig_specs(),
-        "flow_sensor": flow_sensor.SPECS,
-        "trajectory_generator": shared,
-        "run_to_run_supervisor": run_to_run_supervisor.SPECS + shared,
-        "bag_recorder": bag_recorder.SPECS,
-        "arduino_bridge": arduino_bridge.SPECS,
-        "foxglove_bridge_lite": foxglove_bridge_lite.SPECS,
-    }
-
-
 def _check_against_spec(spec: Any, value: Any, section: str, where: str) -> None:
     name = f"{section}: {spec.name}"
     values = value if isinstance(value, list) else [value]
@@ -206,6 +181,8 @@ def check_parameters_file(
     path = Path(path)
     sections = _sections(_compose(path), path)
     if nodes:
+        from ..nodes.interface_table import node_specs  # imports the nodes, hence rclpy
+
         specs = node_specs()
         ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
         for section, params in sections.items():

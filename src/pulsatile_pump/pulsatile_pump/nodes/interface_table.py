@@ -116,19 +116,34 @@ NODES = {
 }
 
 
-def _specs():
-    from . import arduino_bridge, bag_recorder, flow_sensor, run_to_run_supervisor, sim_pump
+def node_specs() -> dict[str, list]:
+    """Every node's ParamSpecs, by node name (the table below, and cli/file_checks.py)."""
+    from . import (
+        arduino_bridge,
+        bag_recorder,
+        flow_sensor,
+        foxglove_bridge_lite,
+        run_to_run_supervisor,
+        sim_pump,
+    )
     from .run_config import control_specs, model_specs, waveform_specs
 
     shared = waveform_specs() + model_specs() + control_specs()
     return {
         "sim_pump": sim_pump.SPECS + sim_pump.plant_and_rig_specs(),
-        "flow_sensor (lifecycle)": flow_sensor.SPECS,
+        "flow_sensor": flow_sensor.SPECS,
         "trajectory_generator": shared,
         "run_to_run_supervisor": run_to_run_supervisor.SPECS + shared,
         "bag_recorder": bag_recorder.SPECS,
-        "arduino_bridge (lifecycle)": arduino_bridge.SPECS,
+        "arduino_bridge": arduino_bridge.SPECS,
+        "foxglove_bridge_lite": foxglove_bridge_lite.SPECS,
     }
+
+
+def _specs():
+    """The nodes of the table, labelled as in NODES (foxglove_bridge_lite is a viewer, not listed)."""
+    specs = node_specs()
+    return {label: specs[label.split(" ")[0]] for label in NODES}
 
 
 def _default(value) -> str:
