@@ -59,8 +59,10 @@ def test_every_node_of_a_running_graph_reports_ok_with_its_figures(ros_domain, p
     log = DiagnosticsLog(probe)
     graph = Graph(
         GraphOptions(
-            periods=0, mode="realtime", sim_sensor=True, bag_path=str(tmp_path / "bag"),
+            periods=0, mode="lockstep", sim_sensor=True, bag_path=str(tmp_path / "bag"),
             log_dir=str(tmp_path / "logs"),
+            # lockstep: every period learned at any machine speed; at 2x real time for the 1 Hz reports
+            node_parameters={"sim_pump": {"max_speed": 2.0}},
         )
     )
     names = {
