@@ -28,11 +28,12 @@ from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, String
 
 from .. import ros_interface as ri
-from ..core.metrics import period_error
+from ..core.metrics import PERIOD_METRIC_FIELDS, period_error
 from ..core.period_check import PeriodCheckConfig, assemble_period, check_period, fill_missing
 from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
+from .diagnostics import DiagnosticsPublisher, Health
 from .run_config import control_specs, make_controller, model_specs, waveform_specs
 
 SPECS = [
@@ -64,22 +65,7 @@ SPECS = [
               "(realtime sim_pump, Arduino)", 0, 3),
 ]
 
-METRIC_LABELS = (
-    "period_index",
-    "start_time_s",
-    "mean_pct",
-    "max_pct",
-    "t_max_s",
-    "rms_lpm",
-    "mean_flow_error_lpm",
-    "offset_duty",
-    "samples",
-    "complete",
-    "learned",
-    "compute_ms",
-    "table_sequence",
-    "offset_sequence",
-)
+METRIC_LABELS = tuple(PERIOD_METRIC_FIELDS)
 
 
 class RunToRunSupervisor(Node):
@@ -117,6 +103,7 @@ class RunToRunSupervisor(Node):
         self.create_subscription(Float64MultiArray, ri.PERIOD_START, self._on_period_start, ri.EVENT_QOS)
         self.create_subscription(String, ri.MODEL, self._on_model, ri.LATCHED_QOS)
         self.create_timer(1.0, self._publish_status)
+        self.diagnostics = DiagnosticsPublisher(self, "learning", self._health)
         self._publish_opening(-1)
 
     # -- configuration --------------------------------------------------------------------
@@ -388,6 +375,27 @@ class RunToRunSupervisor(Node):
                 last_error=self.last_error or self.params.last_refusal,
                 **self._controller_status(),
             )
+        )
+
+    def _health(self) -> Health:
+        """/diagnostics: what the controller has learned (its state()) and the periods it refused.
+
+        A controller whose state() names a `model_advice` (the model does not match the rig)
+        turns it into a warning.
+        """
+        state = self.controller.state()
+        return Health(
+            values={
+                "controller": self.params["controller"],
+                "update_mode": "offset" if self.offset_mode else "table",
+                "periods_done": self.periods_done, "pending_periods": len(self._pending),
+                **{f"controller.{k}": v for k, v in state.items()},
+            },
+            faults={
+                "skipped_periods": self.skipped_periods, "incomplete_periods": self.incomplete_periods,
+                "clock_restarts": self.clock_restarts, "refusals": self.params.refusals,
+            },
+            warning=str(state.get("model_advice", "") or ""),
         )
 
 
