@@ -80,6 +80,10 @@ class LawSettings:
         require_range("ilc.mismatch_tolerance", self.mismatch_tolerance, 0.01, 1.0)
 
 
+UNMODELLED_RESONANCE_HZ = (3.0, 15.0)  # where a rig's resonance may be (issue 12's range)
+UNMODELLED_DAMPING = (0.02, 0.1, 0.3)
+
+
 def ratio_prior_variance(model, frequency_hz: np.ndarray, settings: LawSettings) -> np.ndarray:
     """Prior variance of g_h = rig/model response per harmonic, from the model's parameter errors.
 
@@ -96,6 +100,17 @@ def ratio_prior_variance(model, frequency_hz: np.ndarray, settings: LawSettings)
     base = np.polyval(model.numerator, s) / np.polyval(model.denominator, s)
     poles = model.poles
     pairs = np.abs(poles.imag) > 1e-9
+    if not np.any(pairs):
+        # a model without a resonance (a first-order fit) may miss one anywhere in the rigs'
+        # range: the prior holds the model times every such resonance
+        deviations = []
+        for resonance_hz in np.geomspace(*UNMODELLED_RESONANCE_HZ, 9):
+            wn = 2 * np.pi * resonance_hz
+            for damping in UNMODELLED_DAMPING:
+                extra = wn * wn / (s * s + 2 * damping * wn * s + wn * wn)
+                for gain in (1.0 - settings.model_uncertainty, 1.0 + settings.model_uncertainty):
+                    deviations.append(np.abs(gain * extra - 1.0) ** 2)
+        return np.max(deviations, axis=0)
     dc = np.real(np.poly(poles))[-1]
     deviations = []
     r, d = settings.resonance_uncertainty, settings.damping_uncertainty
