@@ -36,6 +36,7 @@ def test_steady_state_gain_solves_the_riccati_equation_and_keeps_k_r_of_the_nois
     theta, left = 5.0 + 0j, []
     for k in range(6000):
         step = law.step(np.array([theta + complex_noise(rng, r, 1)[0]]), np.array([r]))
+        law.taken(step, step)  # the whole estimate removed, g = 1 known
         theta = theta - step[0] + complex_noise(rng, q, 1)[0]
         if k > 500:
             left.append(abs(theta) ** 2)
@@ -52,6 +53,7 @@ def test_gain_falls_as_one_over_k_when_nothing_drifts():
     theta, gains = 100.0 + 0j, []
     for _ in range(12):
         step = law.step(np.array([theta + complex_noise(rng, 1.0, 1)[0]]), np.array([1.0]))
+        law.taken(step, step)
         theta -= step[0]
         gains.append(law.last_gain[0])
     np.testing.assert_allclose(gains[2:], 1.0 / np.arange(3, 13), rtol=0.05)
@@ -76,7 +78,9 @@ def test_ratio_of_rig_to_model_is_estimated_without_bias_from_the_innovations():
     rng = np.random.default_rng(2)
     theta = 50.0 + 0j
     for _ in range(40):
-        step = law.step(np.array([theta + complex_noise(rng, 1.0, 1)[0]]), np.array([1.0]))
+        estimate = law.step(np.array([theta + complex_noise(rng, 1.0, 1)[0]]), np.array([1.0]))
+        step = law.step_factor() * estimate  # what the penalised step does, harmonic by harmonic
+        law.taken(law.ratio * step, step)
         theta = theta - true_ratio * step[0]
     assert abs(law.ratio[0] - true_ratio) < 0.1, law.ratio
     assert abs(theta) < 3.0
