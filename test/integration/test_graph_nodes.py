@@ -207,3 +207,29 @@ def test_lockstep_reports_a_missing_update_and_goes_on(ros_processes, probe):
     last = next(s for s in reversed(statuses) if s.get("lockstep_timeouts", 0) >= 2)
     assert "no update for period" in last["last_error"]
     assert last["periods_played"] >= 2
+
+
+def test_supervisor_status_tells_the_optimum_and_what_the_ilc_knows(ros_processes, probe):
+    """The limit told to the user: with the ILC the supervisor's status carries the waveform's
+    constrained optimum on the model (one and four quadrants) and the learning's state."""
+    import json
+
+    from std_msgs.msg import String
+
+    seen: list[dict] = []
+    probe.node.create_subscription(String, ri.STATUS, lambda m: seen.append(json.loads(m.data)), ri.EVENT_QOS)
+    proc = ros_processes.start("run_to_run_supervisor", [
+        "--params-file", str(config_file("model.yaml")), "-p", "controller:=ilc",
+        "-p", "sensor.cutoff_hz:=40.0", "-p", "sensor.delay_s:=0.008"])
+
+    def reported() -> bool:
+        return any(m.get("node") == "run_to_run_supervisor" and "optimum_4q_mean_pct" in m for m in seen)
+
+    assert probe.spin_until(reported, 120.0), seen[-1:] or "no status"
+    status = next(m for m in seen if "optimum_4q_mean_pct" in m)
+    assert status["controller"] == "ilc"
+    assert 0.0 <= status["optimum_4q_mean_pct"] <= status["optimum_1q_mean_pct"] + 1e-6 < 0.1
+    assert "learning_gain" in status and status["model_mismatch"] == ""
+    assert _get(probe, "run_to_run_supervisor", "sensor.delay_s").double_value == pytest.approx(0.008)
+    assert ros_processes.stop(proc, signal.SIGTERM) == 0
+    assert "Traceback" not in ros_processes.log("run_to_run_supervisor")
