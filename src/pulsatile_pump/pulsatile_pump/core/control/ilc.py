@@ -9,19 +9,20 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
    predicts the flow in the loop, the prediction is compared with the measurement through
    the sensor's response, and what the model missed is taken back through its inverse (in
    the metric's band): the flow before the sensor is what follows the reference.
-2. Full step on the periodic table z: a bounded least-squares problem over the whole period
-   on the lifted, periodic, linearised model (BVLS),
+2. Full step on the periodic table z: the least-squares step over the whole period on the
+   lifted, periodic, linearised model corrected by the rig's measured response,
 
-       t_k = z_k + argmin_dz || e_k - J_k dz ||^2 + lam ||dz||^2,  u_min <= z_k + dz <= u_max,
+       dz = argmin_dz || e_k - J_k dz ||^2 + lam ||dz||^2   (no limits: linear in e_k),
 
    e_k the relative error of the steady-state estimate after the paper's 10 Hz zero-phase
-   filter (the metric), J_k the model's lifted Jacobian around it (one Gauss-Newton step).
-3. Learning law (learning_law.py): per harmonic of the period the table moves c_h K_h of the
-   full step: K_h a Kalman gain on the error the table still has to remove, seen through the
-   sensor noise (full while the error stands above the noise, falling as 1/k as the noise is
-   averaged out), c_h the correction for the rig's response over the model's at that harmonic
-   (estimated while running), and a chi-square test on the innovation that restarts fast
-   learning when the rig changes. z stays within the limits (the step is clipped to them).
+   filter (the metric); what it would remove, J_k dz, per harmonic, is the law's measurement.
+3. Learning law (learning_law.py): per harmonic of the period a Kalman filter on the error the
+   table still has to remove, seen through the sensor noise (gain ~1 while the error stands
+   above the noise, falling as 1/k as the noise is averaged out), a second one on the rig's
+   response over the model's at each harmonic of the virtual flow, and a chi-square test on
+   the innovation that restarts fast learning when the rig changes. The table takes the
+   bounded least-squares step that removes the law's estimate on the corrected model, with
+   the expected error from the response's uncertainty in the cost; z stays within the limits.
 4. Transient correction d_{k+1} for the next period only (from the model's state s_{k+1}):
    it cancels what the change of table would ring, and at start-up (pump at rest) spends
    the first period reaching the periodic state so no transient is left to the next.
@@ -304,10 +305,6 @@ class IterativeLearningController:
         noise = lifted.noise_variance(measured)
         self.last_noise_rms_lpm = float(np.sqrt(noise))
         if self.periods_seen >= self.settings.skip_periods:
-            # the full step (one Gauss-Newton step on the model, bounded), what it removes
-            # (relative error rows) per harmonic; the law's gains (and the rig's response over
-            # the model's) scale that, and the step taken is the one that removes that share:
-            # gains act on the error, so harmonics do not leak into each other
             step = self._learning_step(expected, error, noise)
             self.coefficients = np.clip(self.coefficients + step, lifted.lower, lifted.upper)
             self.periods_learned += 1

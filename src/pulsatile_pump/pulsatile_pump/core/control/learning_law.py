@@ -1,37 +1,36 @@
 """The ILC's learning law: a Kalman filter per harmonic of the period, with a change detector.
 
-Statistical model, per harmonic h of the period (rfft bin of one period's relative error):
+Statistical model, per harmonic h of the period (rfft bin of one period's relative error rows):
 
-    theta_h(k+1) = theta_h(k) - g_h s_h(k) + w_h(k),   w ~ CN(0, Q_h)    (what the table still
-                                                                            has to remove)
-    m_h(k)       = theta_h(k) + v_h(k),                v ~ CN(0, R_h)    (this period's
-                                                                            measurement of it)
+    theta_h(k+1) = theta_h(k) - (what the step removes on the rig)_h + w_h,  w ~ CN(0, Q_h)
+    m_h(k)       = theta_h(k) + v_h,                                       v ~ CN(0, R_h)
 
-m is the removable error (what the model's full least-squares step would remove), s the step
-the table takes, g the rig's response over the model's at that harmonic (1 when the model is
-right), v the sensor noise carried into the metric's band (R measured each period in the
-40-400 Hz band, where the pump passes nothing), w a slow random walk (gain drift; Q from
-`mean_drift_per_period` at the mean, `shape_drift_per_period` elsewhere). The Kalman step is
-s = c K m with K = P/(P + R) (P the prior variance of theta) and c = conj(g^)/(|g^|^2 + var g),
-the step that minimises the expected error left over the uncertainty of g. After it, theta's
-variance is (1 - K) P, plus Q for the next period. So the gain is ~1 while the error stands far
-above the noise and falls as 1/k while it does not (the noise is averaged out); in steady
-state K_inf = P/(P + R) with P = (Q + sqrt(Q^2 + 4 Q R))/2, and the noise left in the table is
-K_inf R (`steady_state_gain`).
+theta is the error the table still has to remove, m this period's measurement of it (what the
+model's full least-squares step would remove), v the sensor noise carried into the metric's
+band (R from the 40-400 Hz band, where the pump passes nothing, through the exact chain of the
+step), w a slow random walk (Q from `mean_drift_per_period` at the mean and
+`shape_drift_per_period` elsewhere, relative). The Kalman gain K = P/(P + R) (P the prior
+variance of theta) is ~1 while the error stands far above the noise and falls as 1/k while it
+does not (the noise is averaged out); in steady state K_inf = P/(P + R) with
+P = (Q + sqrt(Q^2 + 4 Q R))/2, and the noise left in the table is K_inf R (`steady_state_gain`).
+P starts from the first learned period's moment estimate max(|m|^2 - R, 0) (empirical Bayes).
 
-P starts from the first learned period's moment estimate max(|m|^2 - R, 0) (empirical Bayes:
-nothing is known of the model's error before it is seen). A change of the rig (a load step, a
-clamp, a swapped test section) shows as an innovation the model does not expect: under it
-|m_h|^2/(P_h + R_h) is Exp(1) per harmonic, so the detector tests (a) their sum over the
-harmonics of the band, chi-square with 2H degrees of freedom, and (b) their maximum (Bonferroni
-over H), each at half `false_alarm_per_period`. On detection every harmonic's P is raised to its
-moment estimate again: harmonics the change moved are relearned at a gain near 1, the others
-keep averaging, and nothing of the table from before the change is held.
+The rig's response over the model's, g_h, is a second state per harmonic of the virtual flow
+(the plant's output before the map, where it acts harmonic by harmonic): prior CN(1, var) with
+var the largest |g - 1|^2 over the model's stated parameter errors (`ratio_prior_variance`),
+updated from the innovation nu = e - (g - g^) u + v, u the virtual-flow change of the step the
+table took (`taken`): unbiased, as u was decided before e and v; an innovation larger than the
+uncertainty explains is taken as noise of this regression (covariance matching). The caller
+steps on the model corrected by g^ with var g |u|^2 in the cost; the law carries var g |u|^2
+into the next prior of theta.
 
-g per harmonic (the model kept current while running) is estimated from the periods' levels:
-measured_h(k) = g_h predicted_h(k) + b_h + v_h(k), a linear regression (Kalman, two complex
-states per harmonic) with prior g ~ CN(1, `model_uncertainty`^2) and b an offset random walk;
-the prediction is the model's for the table played, made before the period's noise, so no bias.
+A change of the rig (a load step, a clamp, a swapped test section) shows as an innovation the
+model does not expect: under it |nu_h|^2/(P_h + R_h) is Exp(1) per harmonic, so the detector
+tests (a) their sum over the H harmonics, chi-square with 2H degrees of freedom, and (b) their
+maximum (Bonferroni over H), each at half `false_alarm_per_period`. On detection every
+harmonic's P is raised to its moment estimate and var g back to its prior: harmonics the change
+moved are relearned at a gain near 1, the others keep averaging, and nothing of the table from
+before the change is held.
 """
 
 from __future__ import annotations
