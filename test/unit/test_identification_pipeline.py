@@ -192,3 +192,21 @@ def test_the_report_gives_standard_errors_and_the_verdict(result):
     assert right_order_share([check, refused]) == 0.5
     no_sensor = result.sensor_parameters()  # none known: nothing to take out of the model
     assert no_sensor["sensor.order"] == 0 and no_sensor["sensor.delay_s"] == 0.0
+
+
+def test_a_recording_with_the_prbs_is_segmented_and_fitted():
+    from pulsatile_pump.core.identification.data import PRBS
+    from pulsatile_pump.core.identification.programme import prbs_duty
+
+    config = IdentificationConfig(prbs_s=4.0)
+    rig = default_rig(seed=9)
+    table, planned = programme_table(config, rig.config.sample_rate_hz)
+    assert table.size == round(sum(p.samples for p in planned))
+    pattern = prbs_duty(config, 1000.0)
+    assert set(np.round(pattern, 6)) == {0.14, 0.46}  # base 0.30 +- the largest amplitude 0.16
+    block = rig.run(table)
+    fitted = fit_from_data(block.t_s, block.duty_applied, block.flow_lpm, config, sensor=rig.config.sensor)
+    kinds = [s.kind for s in fitted.data.segments]
+    assert len(kinds) == len(plan(config)) and kinds[-1] == PRBS and kinds.count(PRBS) == 1
+    assert fitted.steps.t_s[-1] >= block.t_s[-1] - 0.01  # the PRBS is in the fitted record
+    assert fitted.dynamics.structure.label == "3 poles, 0 zeros"

@@ -236,7 +236,7 @@ def segment_recording(
     bounds = np.concatenate([[0], change, [duty.size]])
     runs = [(int(a), int(b)) for a, b in itertools.pairwise(bounds) if b > a]
     # a run shorter than 20 ms is a transition glitch between table entries: merge it forward
-    runs = [r for r in runs if r[1] - r[0] >= 0.02 * rate]
+    runs = [r for r in runs if r[1] - r[0] >= round(0.02 * rate)]
     n_levels = len(config.levels_duty)
     expected = n_levels + 1 + 4 * len(config.step_amplitudes_duty)
     if len(runs) < n_levels + 2:
@@ -248,7 +248,7 @@ def segment_recording(
     n_steps = 4 * len(config.step_amplitudes_duty)
     if config.prbs_s > 0.0 and len(runs) > n_levels + 1 + n_steps:
         prbs_runs = runs[n_levels + 1 + n_steps:]
-        runs = [*runs[: n_levels + 1 + n_steps], (prbs_runs[0][0], prbs_runs[-1][1])]
+        runs = [*runs[: n_levels + 1 + n_steps], (prbs_runs[0][0], duty.size)]  # to the end, last bit too
     for i, (a, b) in enumerate(runs):
         dynamic = STEP if i <= n_levels + n_steps else PRBS
         kind = LEVEL if i < n_levels else LEAD_IN if i == n_levels else dynamic
