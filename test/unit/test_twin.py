@@ -127,3 +127,18 @@ def test_twin_package_loads_no_rclpy():
             "pulsatile_pump.twin.daq_source, pulsatile_pump.twin.control; print('rclpy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_rig_files_cut_periods_on_the_daq_clock_only(tmp_path):
+    from pulsatile_pump.cli.run_graph import period_clock_problem
+
+    shipped = config_file("graph_rig.yaml")
+    assert period_clock_problem(shipped) == ""
+    text = shipped.read_text()
+    firmware_clock = tmp_path / "firmware_clock.yaml"
+    firmware_clock.write_text(text.replace("sync_channel: Dev1/ai1", 'sync_channel: ""')
+                              .replace("publish_period_start: false", "publish_period_start: true"))
+    assert "flow_sensor.sync_channel is empty" in period_clock_problem(firmware_clock)
+    both = tmp_path / "both.yaml"
+    both.write_text(text.replace("publish_period_start: false", "publish_period_start: true"))
+    assert "two clocks announce periods" in period_clock_problem(both)
