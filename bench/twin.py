@@ -42,6 +42,8 @@ from pulsatile_pump.twin.config import TwinConfig  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
 FROM_PERIOD = 5
+HOLD_MARGIN_S = 0.1
+"""A streamed segment is held this much longer than the programme's hold (the command's way)."""
 
 
 def ilc_controller(delay_periods: int = 1):
@@ -59,13 +61,22 @@ def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: s
         twin_args=["--firmware-clock-error-ppm", str(ppm), "--seed", str(seed)],
     )
     began = time.monotonic()
-    rows, graph = run(options, timeout_s=120.0 + 3.0 * periods, quiet=True)
-    wall = time.monotonic() - began
+    _, graph = run(options, timeout_s=120.0 + 3.0 * periods, quiet=True)
+    result = analyse_run(work, ppm, label)
+    result.update(graph_wall_s=time.monotonic() - began, exit_codes=graph.exit_codes)
+    return result
+
+
+def analyse_run(work: Path, ppm: float, label: str = "") -> dict:
+    """One recorded twin run (its folder) against the truth: rows from the bag's period_metrics."""
+    from pulsatile_pump.analysis.bag_reader import read_run
+
+    rows = [m.value for m in read_run(str(work / "bag")).period_metrics if m.value["period_index"] >= 0]
+    twin_dir = work / "logs" / "twin"
     reference = ilc_controller(1).reference_lpm
-    cuts = period_cuts(rows, graph.twin_dir / "truth.f64", graph.twin_dir / "harness-1.log", reference,
-                       1000.0, 1000.0)
+    cuts = period_cuts(rows, twin_dir / "truth.f64", twin_dir / "harness-1.log", reference, 1000.0, 1000.0)
     late = [c for c in cuts if c.period_index >= FROM_PERIOD]
-    firmware_s, twin_wall_s = twin_speed(graph.log_dir / "twin.log") or (float("nan"), float("nan"))
+    firmware_s, twin_wall_s = twin_speed(work / "logs" / "twin.log") or (float("nan"), float("nan"))
     return {
         "label": label or f"{ppm:+g} ppm",
         "firmware_clock_error_ppm": ppm,
@@ -84,8 +95,6 @@ def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: s
         "firmware_s": firmware_s,
         "twin_wall_s": twin_wall_s,
         "speed_x_real_time": firmware_s / twin_wall_s,
-        "graph_wall_s": wall,
-        "exit_codes": graph.exit_codes,
         "logs": str(work),
     }
 
@@ -128,12 +137,12 @@ def identification_through_twin(seed: int) -> dict:
         control = TwinControl(graph.twin_dir / "daq.sock")
         command.publish(Float64(data=0.0))  # streaming from here: no table, no sync pulses
         t0 = control.wait_firmware_time(control.status()["firmware_t_s"] + 2.0)["firmware_t_s"]
-        for segment in segments:
-            control.wait_firmware_time(t0 + segment.start / 1000.0)
+        for segment in segments:  # each held its full length from when it went out (host-timed)
             command.publish(Float64(data=float(segment.duty)))
-        control.wait_firmware_time(t0 + segments[-1].stop / 1000.0)
+            sent = control.status()["firmware_t_s"]
+            control.wait_firmware_time(sent + (segment.stop - segment.start) / 1000.0 + HOLD_MARGIN_S)
         command.publish(Float64(data=0.0))
-        control.wait_firmware_time(t0 + segments[-1].stop / 1000.0 + 1.0)
+        control.wait_firmware_time(control.status()["firmware_t_s"] + 1.0)
         control.close()
     finally:
         graph.stop()
@@ -164,30 +173,12 @@ def _pct(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--periods", type=int, default=600)
-    parser.add_argument("--cases", default="0,-5000,-50,50,5000", help="firmware clock errors, ppm")
-    parser.add_argument("--seed", type=int, default=3)
-    parser.add_argument("--other-wiring-periods", type=int, default=8)
-    parser.add_argument("--results", default="twin.json", help="file under bench/results/")
-    parser.add_argument("--identify", action=argparse.BooleanOptionalAction, default=True,
-                        help="the identification programme through the firmware")
-    args = parser.parse_args()
-    cases = [float(c) for c in args.cases.split(",") if c]
-    core_measured, core_true = core_runner_errors(args.periods, args.seed)
+def summarise(periods: int, seed: int, results: str, core_measured: np.ndarray, core_true: np.ndarray,
+              runs: list[dict], other: dict | None, identification: dict | None) -> None:
+    """Print the table and write bench/results/<results>."""
     core = {"measured_mean_pct": core_measured.tolist(), "true_mean_pct": core_true.tolist()}
     core_from_5 = float(np.mean(core_measured[FROM_PERIOD:]))
     core_true_from_5 = float(np.mean(core_true[FROM_PERIOD:]))
-    runs = [twin_run(args.periods, ppm, args.seed) for ppm in cases]
-    other = None
-    if args.other_wiring_periods:
-        graph_a = Path(tempfile.mkdtemp(prefix="twin_wiring_")) / "graph_rig_firmware_clock.yaml"
-        text = config_file("graph_rig.yaml").read_text()
-        graph_a.write_text(text.replace("sync_channel: Dev1/ai1", 'sync_channel: ""')
-                           .replace("publish_period_start: false", "publish_period_start: true"))
-        other = twin_run(args.other_wiring_periods, 0.0, args.seed, str(graph_a), "firmware-clock wiring")
-    identification = identification_through_twin(args.seed) if args.identify else None
     base = next((r for r in runs if r["firmware_clock_error_ppm"] == 0.0), None)
     print(f"core runner (delay 1), from period {FROM_PERIOD}: measured {core_from_5:.3f} %, "
           f"true {core_true_from_5:.3f} %")
@@ -200,17 +191,48 @@ def main() -> int:
               f"{r['max_start_error_samples']:>9.0f} {r['max_length_error_samples']:>7.0f} "
               f"{r['true_length_samples_median']:>7.1f} {_pct(r['measured_mean_pct_from_5']):>7} "
               f"{_pct(true_pct):>7} {d:>9.3f} {r['speed_x_real_time']:>6.2f}")
-    if identification:
+    if identification and "error" in identification:
+        print(f"identification through the firmware failed: {identification['error']}")
+    elif identification:
         print(f"identification through the firmware vs identify_rig ({identification['structure']}):")
         for name, diff in identification["difference_percent"].items():
             print(f"  {name:>16} twin {identification['twin'][name]:10.4f}  core "
                   f"{identification['core_identify_rig'][name]:10.4f}  {diff:+6.2f} %")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    out = {"periods": args.periods, "seed": args.seed, "from_period": FROM_PERIOD,
+    out = {"periods": periods, "seed": seed, "from_period": FROM_PERIOD,
            "core_runner": {"measured_mean_pct_from_5": core_from_5, "true_mean_pct_from_5": core_true_from_5,
                            **core},
            "runs": runs, "firmware_clock_wiring": other, "identification": identification}
-    (RESULTS / args.results).write_text(json.dumps(out, indent=1))
+    (RESULTS / results).write_text(json.dumps(out, indent=1))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--periods", type=int, default=600)
+    parser.add_argument("--cases", default="0,-5000,-50,50,5000", help="firmware clock errors, ppm")
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--other-wiring-periods", type=int, default=8)
+    parser.add_argument("--results", default="twin.json", help="file under bench/results/")
+    parser.add_argument("--identify", action=argparse.BooleanOptionalAction, default=True,
+                        help="the identification programme through the firmware")
+    args = parser.parse_args()
+    cases = [float(c) for c in args.cases.split(",") if c]
+    core_measured, core_true = core_runner_errors(args.periods, args.seed)
+    runs = [twin_run(args.periods, ppm, args.seed) for ppm in cases]
+    other = None
+    if args.other_wiring_periods:
+        graph_a = Path(tempfile.mkdtemp(prefix="twin_wiring_")) / "graph_rig_firmware_clock.yaml"
+        text = config_file("graph_rig.yaml").read_text()
+        graph_a.write_text(text.replace("sync_channel: Dev1/ai1", 'sync_channel: ""')
+                           .replace("publish_period_start: false", "publish_period_start: true"))
+        other = twin_run(args.other_wiring_periods, 0.0, args.seed, str(graph_a), "firmware-clock wiring")
+    identification = None
+    if args.identify:
+        try:
+            identification = identification_through_twin(args.seed)
+        except Exception as exc:  # reported, the clock runs above are kept
+            identification = {"error": f"{type(exc).__name__}: {exc}"}
+    summarise(args.periods, args.seed, args.results, core_measured, core_true, runs, other, identification)
     return 0
 
 
