@@ -72,10 +72,12 @@ def test_ilc_through_the_firmware_reaches_the_core_runner_error(ilc_run):
     twin_true = np.array(late[: PERIODS - FROM_PERIOD])
     from pulsatile_pump.twin.analysis import core_runner_errors
 
-    core_true = core_runner_errors(PERIODS, SEED)[1][FROM_PERIOD:]
+    core_measured, core_true = (e[FROM_PERIOD:] for e in core_runner_errors(PERIODS, SEED))
     assert np.all(np.isfinite(twin_true))
     assert abs(twin_true.mean() - core_true.mean()) <= 0.05, (twin_true, core_true)
-    measured = np.array([r["mean_pct"] for r in rows if r["period_index"] >= FROM_PERIOD])
+    scored = [r["mean_pct"] for r in rows if r["period_index"] >= FROM_PERIOD]
+    measured = np.array(scored[: PERIODS - FROM_PERIOD])
+    assert abs(measured.mean() - core_measured.mean()) <= 0.05, (measured, core_measured)
     assert measured.mean() < 0.5  # learned: the paper's feed-forward alone is about 1.3 %
 
 
