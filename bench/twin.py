@@ -31,12 +31,13 @@ from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 from pulsatile_pump.cli.run_graph import GraphOptions, run  # noqa: E402
-from pulsatile_pump.core.control.ilc import IlcSettings  # noqa: E402
-from pulsatile_pump.core.control.modes import make_controller  # noqa: E402
-from pulsatile_pump.core.model import PumpModel  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
-from pulsatile_pump.core.waveform import FourierWaveform  # noqa: E402
-from pulsatile_pump.twin.analysis import core_runner_errors, period_cuts, twin_speed  # noqa: E402
+from pulsatile_pump.twin.analysis import (  # noqa: E402
+    core_runner_errors,
+    period_cuts,
+    reference_lpm,
+    twin_speed,
+)
 from pulsatile_pump.twin.config import TwinConfig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,13 +45,6 @@ RESULTS = ROOT / "bench" / "results"
 FROM_PERIOD = 5
 HOLD_MARGIN_S = 0.1
 """A streamed segment is held this much longer than the programme's hold (the command's way)."""
-
-
-def ilc_controller(delay_periods: int = 1):
-    model = PumpModel.load(config_file("model.yaml"))
-    waveform = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
-    settings = IlcSettings(update_delay_periods=delay_periods)
-    return make_controller("ilc", model, waveform, 1000.0, ilc=settings)
 
 
 def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: str = "") -> dict:
@@ -73,7 +67,7 @@ def analyse_run(work: Path, ppm: float, label: str = "") -> dict:
 
     rows = [m.value for m in read_run(str(work / "bag")).period_metrics if m.value["period_index"] >= 0]
     twin_dir = work / "logs" / "twin"
-    reference = ilc_controller(1).reference_lpm
+    reference = reference_lpm()
     cuts = period_cuts(rows, twin_dir / "truth.f64", twin_dir / "harness-1.log", reference, 1000.0, 1000.0)
     late = [c for c in cuts if c.period_index >= FROM_PERIOD]
     firmware_s, twin_wall_s = twin_speed(work / "logs" / "twin.log") or (float("nan"), float("nan"))

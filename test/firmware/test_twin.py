@@ -29,16 +29,9 @@ def twin_env(firmware_built):
         yield
 
 
-def _reference() -> np.ndarray:
-    from pulsatile_pump.core.paths import config_file
-    from pulsatile_pump.core.waveform import FourierWaveform
-
-    return FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")).sample(1000.0)[1]
-
-
 def _twin_run(tmp_path, periods: int, ppm: float):
     from pulsatile_pump.cli.run_graph import GraphOptions, run
-    from pulsatile_pump.twin.analysis import period_cuts
+    from pulsatile_pump.twin.analysis import period_cuts, reference_lpm
 
     options = GraphOptions(
         sim=False, twin=True, controller="ilc", periods=periods, bag_path=str(tmp_path / "bag"),
@@ -47,7 +40,7 @@ def _twin_run(tmp_path, periods: int, ppm: float):
     )
     rows, graph = run(options, timeout_s=240.0 + 10.0 * periods, quiet=True)
     assert len(rows) >= periods, graph.log("run_to_run_supervisor")[-3000:] + graph.log("twin")[-2000:]
-    cuts = period_cuts(rows, graph.twin_dir / "truth.f64", graph.twin_dir / "harness-1.log", _reference(),
+    cuts = period_cuts(rows, graph.twin_dir / "truth.f64", graph.twin_dir / "harness-1.log", reference_lpm(),
                        1000.0, 1000.0)
     return rows, graph, cuts
 

@@ -24,6 +24,14 @@ from ..core.metrics import period_error
 from .server import read_truth
 
 
+def reference_lpm(rate_hz: float = 1000.0) -> np.ndarray:
+    """The shipped waveform (fistula_paper.yaml) at the table rate, l/min: what the runs are scored on."""
+    from ..core.paths import config_file
+    from ..core.waveform import FourierWaveform
+
+    return FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")).sample(rate_hz)[1]
+
+
 def firmware_sync_edges_s(harness_log: str | Path) -> np.ndarray:
     """Rising edges of the sync pin on the firmware clock (s), from a pp_harness log."""
     edges = []
