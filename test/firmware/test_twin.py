@@ -29,16 +29,9 @@ def twin_env(firmware_built):
         yield
 
 
-def _reference() -> np.ndarray:
-    from pulsatile_pump.core.paths import config_file
-    from pulsatile_pump.core.waveform import FourierWaveform
-
-    return FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")).sample(1000.0)[1]
-
-
 def _twin_run(tmp_path, periods: int, ppm: float):
     from pulsatile_pump.cli.run_graph import GraphOptions, run
-    from pulsatile_pump.twin.analysis import period_cuts
+    from pulsatile_pump.twin.analysis import period_cuts, reference_lpm
 
     options = GraphOptions(
         sim=False, twin=True, controller="ilc", periods=periods, bag_path=str(tmp_path / "bag"),
@@ -47,7 +40,7 @@ def _twin_run(tmp_path, periods: int, ppm: float):
     )
     rows, graph = run(options, timeout_s=240.0 + 10.0 * periods, quiet=True)
     assert len(rows) >= periods, graph.log("run_to_run_supervisor")[-3000:] + graph.log("twin")[-2000:]
-    cuts = period_cuts(rows, graph.twin_dir / "truth.f64", graph.twin_dir / "harness-1.log", _reference(),
+    cuts = period_cuts(rows, graph.twin_dir / "truth.f64", graph.twin_dir / "harness-1.log", reference_lpm(),
                        1000.0, 1000.0)
     return rows, graph, cuts
 
@@ -72,10 +65,12 @@ def test_ilc_through_the_firmware_reaches_the_core_runner_error(ilc_run):
     twin_true = np.array(late[: PERIODS - FROM_PERIOD])
     from pulsatile_pump.twin.analysis import core_runner_errors
 
-    core_true = core_runner_errors(PERIODS, SEED)[1][FROM_PERIOD:]
+    core_measured, core_true = (e[FROM_PERIOD:] for e in core_runner_errors(PERIODS, SEED))
     assert np.all(np.isfinite(twin_true))
     assert abs(twin_true.mean() - core_true.mean()) <= 0.05, (twin_true, core_true)
-    measured = np.array([r["mean_pct"] for r in rows if r["period_index"] >= FROM_PERIOD])
+    scored = [r["mean_pct"] for r in rows if r["period_index"] >= FROM_PERIOD]
+    measured = np.array(scored[: PERIODS - FROM_PERIOD])
+    assert abs(measured.mean() - core_measured.mean()) <= 0.05, (measured, core_measured)
     assert measured.mean() < 0.5  # learned: the paper's feed-forward alone is about 1.3 %
 
 
