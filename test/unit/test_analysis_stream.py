@@ -77,3 +77,29 @@ def test_streaming_peak_memory_does_not_grow_with_the_run(tmp_path):
     assert in_memory[1] > 4 * in_memory[0]  # the measurement sees a bag held whole
     # 105 more periods: their metrics rows (152 bytes each) and nothing that scales with samples
     assert streamed[1] - streamed[0] < 1 * 2**20
+
+
+def test_sample_blocks_decoded_from_cdr_equal_the_generic_deserializer(paper_bag):
+    from pulsatile_pump.analysis.bag_reader import sample_block_from_cdr
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    checked = 0
+    for bag in (paper_bag, Path("bags/samples/identification")):  # rosbags' and rclpy's CDR
+        with AnyReader([bag], default_typestore=typestore) as reader:
+            blocks = [c for c in reader.connections if c.topic.endswith(("/flow", "/duty_applied"))]
+            for connection, _, raw in reader.messages(connections=blocks):
+                msg = typestore.deserialize_cdr(raw, connection.msgtype)
+                n = msg.layout.dim[1].size
+                t, v = sample_block_from_cdr(bytes(raw))
+                np.testing.assert_array_equal(t, msg.data[:n])
+                np.testing.assert_array_equal(v, msg.data[n:])
+                checked += 1
+    assert checked > 100
+    period_start = typestore.serialize_cdr(
+        typestore.types["std_msgs/msg/Float64MultiArray"](
+            layout=typestore.types["std_msgs/msg/MultiArrayLayout"](
+                dim=[typestore.types["std_msgs/msg/MultiArrayDimension"](label="period_index,start_time_s",
+                                                                        size=2, stride=2)], data_offset=0),
+            data=np.array([3.0, 3.0])),
+        "std_msgs/msg/Float64MultiArray")
+    assert sample_block_from_cdr(bytes(period_start)) is None  # not a block: the generic way

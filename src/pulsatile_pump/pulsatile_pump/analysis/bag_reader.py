@@ -22,10 +22,11 @@ from typing import Any
 
 import numpy as np
 import yaml
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
 from rosbags.typesys import Stores, get_typestore
@@ -256,8 +257,39 @@ class _McapSource(_Source):
     @staticmethod
     def _file_messages(path: Path, number: int, wanted: set[str]) -> Iterator[tuple[int, int, str, bytes]]:
         with path.open("rb") as handle:
-            for _schema, channel, message in make_reader(handle).iter_messages(topics=wanted):
-                yield message.log_time, number, channel.topic, message.data
+            reader = make_reader(handle)
+            if not reader.get_header().library.startswith("pulsatile_pump"):
+                for _schema, channel, message in reader.iter_messages(topics=wanted):
+                    yield message.log_time, number, channel.topic, message.data
+                return
+            # pulsatile_pump's writer stamps each message with the recorder's clock as it writes
+            # it: file order is log-time order. Chunk after chunk then, one in memory (the mcap
+            # reader sorts every message through a heap, or unsorted decompresses all chunks first)
+            summary = reader.get_summary()
+            topics = {cid: c.topic for cid, c in summary.channels.items() if c.topic in wanted}
+            for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                handle.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and the record length
+                records, length = get_chunk_data_stream(Chunk.read(ReadDataStream(handle)))
+                yield from _chunk_messages(records.read(length), number, topics)
+
+
+MESSAGE_OPCODE = 0x05
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""An MCAP message record's head: opcode, record length, channel id, sequence, log and publish time."""
+
+
+def _chunk_messages(
+    records: bytes, number: int, topics: dict[int, str]
+) -> Iterator[tuple[int, int, str, bytes]]:
+    """The wanted messages of a decompressed chunk, in file order (struct, no record objects)."""
+    pos, end = 0, len(records)
+    while pos < end:
+        opcode, length = records[pos], int.from_bytes(records[pos + 1 : pos + 9], "little")
+        if opcode == MESSAGE_OPCODE:
+            _, _, channel, _, log_time, _ = _MESSAGE_HEAD.unpack_from(records, pos)
+            if channel in topics:
+                yield log_time, number, topics[channel], records[pos + 31 : pos + 9 + length]
+        pos += 9 + length
 
 
 class _SalvageSource(_Source):
@@ -468,11 +500,52 @@ class RunStream:
         for raw in self.source.messages(set(self.wanted), progress):
             name = self.wanted[raw.topic]
             number = counters[name] = counters.get(name, 0) + 1
+            if name in (bf.FLOW, bf.DUTY_APPLIED):
+                block = sample_block_from_cdr(raw.data)
+                if block is not None:
+                    flow = name == bf.FLOW
+                    yield name, raw.log_time_ns, (block[0], block[1] * bf.LPM_PER_M3S) if flow else block
+                    continue
             value = _decode(name, typestore.deserialize_cdr(raw.data, raw.msgtype), number, raw.log_time_ns)
             if value is not None:
                 yield name, raw.log_time_ns, value
         if progress is not None:
             progress(1.0)
+
+
+def sample_block_from_cdr(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """(time, value) of a contract sample block straight from its little-endian CDR bytes.
+
+    A day holds 3.5 million blocks; the generic deserializer spends most of the reading time on
+    them. The layout (std_msgs/Float64MultiArray: dims [label, size, stride], data_offset,
+    float64 data aligned to 8 from the payload start) is read with struct and numpy; anything
+    that is not exactly a [field=2, sample=n] block returns None and goes the generic way.
+    """
+    try:
+        if data[:2] != b"\x00\x01":  # CDR little endian
+            return None
+        base, pos = 4, 4
+        (dims,) = struct.unpack_from("<I", data, pos)
+        pos += 4
+        sizes = []
+        for _ in range(dims):
+            (length,) = struct.unpack_from("<I", data, pos)
+            pos += 4 + length
+            pos += -(pos - base) % 4
+            size, _stride = struct.unpack_from("<II", data, pos)
+            sizes.append(size)
+            pos += 8
+        pos += 4  # data_offset
+        (count,) = struct.unpack_from("<I", data, pos)
+        pos += 4
+        pos += -(pos - base) % 8
+        if dims != 2 or sizes[0] != 2 or count != 2 * sizes[1] or pos + 8 * count > len(data):
+            return None
+        values = np.frombuffer(data, dtype="<f8", count=count, offset=pos)
+    except struct.error:
+        return None
+    n = sizes[1]
+    return values[:n], values[n:]
 
 
 def _decode(name: str, msg: Any, number: int, stamp: int) -> Any:

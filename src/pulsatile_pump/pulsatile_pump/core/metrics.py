@@ -10,6 +10,7 @@ transients; no time shift is ever applied.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import signal
@@ -47,10 +48,19 @@ def periodic_zero_phase_lowpass(
     q = np.asarray(q, dtype=float)
     require_range("rate_hz", rate_hz, 0.0, low_open=True)
     require_range("cutoff_hz", cutoff_hz, 0.0, rate_hz / 2.0, low_open=True, high_open=True)
+    return np.fft.irfft(np.fft.rfft(q) * _squared_response(q.size, rate_hz, cutoff_hz, order), n=q.size)
+
+
+@lru_cache(maxsize=64)
+def _squared_response(samples: int, rate_hz: float, cutoff_hz: float, order: int) -> np.ndarray:
+    """|H|^2 of the Butterworth at the DFT bins of a period (designed once per period length:
+    the design cost more than the filtering, every period of a days-long analysis)."""
     b, a = signal.butter(order, cutoff_hz, fs=rate_hz)
-    bins = np.fft.rfftfreq(q.size, d=1.0 / rate_hz)
+    bins = np.fft.rfftfreq(samples, d=1.0 / rate_hz)
     _, response = signal.freqz(b, a, worN=bins, fs=rate_hz)
-    return np.fft.irfft(np.fft.rfft(q) * np.abs(response) ** 2, n=q.size)
+    squared = np.abs(response) ** 2
+    squared.flags.writeable = False
+    return squared
 
 
 def period_error(
