@@ -55,9 +55,24 @@ def merge_results(part: str, value) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     data = json.loads(OUT.read_text()) if OUT.exists() else {}
     data[part] = value
-    if part == "speeds":
-        data["runs"] = value
+    data["runs"] = runs_table(data)
     OUT.write_text(json.dumps(data, indent=2))
+
+
+RUN_KEYS = ("speed", "loaded", "hours", "periods", "samples_produced", "samples_recorded", "bag_files",
+            "speed_x_real_time", "wall_s", "recorder_timeouts", "true_mean_flow_lpm",
+            "measured_mean_flow_lpm", "analyze_peak_rss_mib", "analyze_s")
+
+
+def runs_table(data: dict) -> list[dict]:
+    """One row per run: the speed runs and the day, with analyze's peak RSS for the 1-h and 24-h bags."""
+    rows = [dict(r, hours=r.get("analysed_hours", r["periods"] / HOUR_S)) for r in data.get("speeds", [])]
+    day = data.get("day")
+    if day:
+        whole = day.get("analyze_whole", {})
+        rows.append(dict(day, analyze_peak_rss_mib=whole.get("analyze_peak_rss_mib"),
+                         analyze_s=whole.get("analyze_s")))
+    return [{k: r.get(k) for k in RUN_KEYS} for r in rows]
 
 
 def rss_mib(pid: int) -> float | None:
