@@ -124,20 +124,23 @@ def recorded_flow_samples(bag: Path) -> tuple[int, int]:
 
 
 def analyze_once(bag: Path, out: Path) -> dict:
-    """`analyze BAG` as its own process: wall time and peak RSS (from wait4's rusage)."""
+    """`analyze BAG` as its own process: wall time and peak RSS.
+
+    The peak comes from GNU time (%M) around the process: a child forked straight from this
+    bench would report the bench's own RSS at the fork as its maximum (ru_maxrss keeps the
+    high-water mark from before the exec)."""
     started = time.monotonic()
-    process = subprocess.Popen(
-        [sys.executable, "-m", "pulsatile_pump.cli.analyze", str(bag), "--out", str(out), "-q"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    done = subprocess.run(
+        ["/usr/bin/time", "-f", "peak_rss_kib=%M", sys.executable, "-m", "pulsatile_pump.cli.analyze",
+         str(bag), "--out", str(out), "-q"],
+        capture_output=True, text=True,
     )
-    output = process.stdout.read().decode(errors="replace")
-    _, status, usage = os.wait4(process.pid, 0)
-    process.returncode = os.waitstatus_to_exitcode(status)
+    peak = [line for line in done.stderr.splitlines() if line.startswith("peak_rss_kib=")]
     return {
         "analyze_s": round(time.monotonic() - started, 2),
-        "analyze_peak_rss_mib": round(usage.ru_maxrss / 1024.0, 1),
-        "analyze_exit_code": process.returncode,
-        "analyze_output_tail": output.strip().splitlines()[-3:],
+        "analyze_peak_rss_mib": round(int(peak[-1].split("=")[1]) / 1024.0, 1) if peak else None,
+        "analyze_exit_code": done.returncode,
+        "analyze_output_tail": done.stdout.strip().splitlines()[-3:],
     }
 
 
