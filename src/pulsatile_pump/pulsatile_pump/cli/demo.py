@@ -74,6 +74,8 @@ def identify_through_graph(out: Path, rig_file: str) -> Path:
                 "--folder",
                 str(out / "identification"),
                 "--quiet",
+                "--sensor-from",  # the lab knows its flowmeter's filter setting: taken out of the model
+                rig_file,
             ],
             env=_env(),
             capture_output=True,
@@ -97,11 +99,12 @@ def identify_in_core(out: Path, rig_file: str) -> Path:
     """The core's identify_rig on the simulated rig (no ROS)."""
     from ..core.identification import identify_rig
 
-    result = identify_rig(SimulatedRig.load(rig_file))
-    model = getattr(result, "model", None)
-    if model is None:
+    rig = SimulatedRig.load(rig_file)
+    result = identify_rig(rig, sensor=rig.config.sensor)  # the flowmeter's setting is known
+    if getattr(result, "model", None) is None:
         raise RuntimeError("identify_rig returned no model")
-    return model.save(out / "model.yaml", "identified by demo (core identify_rig on the simulated rig)")
+    note = "identified by demo (core identify_rig on the simulated rig)"
+    return result.save_model(out / "model.yaml", note)
 
 
 def identify(out: Path, rig_file: str, how: str) -> tuple[Path, str]:
