@@ -120,7 +120,9 @@ def core_runner_errors(periods: int, seed: int, delay_periods: int = 1) -> tuple
     from ..core.model import PumpModel
     from ..core.paths import config_file
     from ..core.rig import SimulatedRig
+    from ..core.sensor import SensorDynamics
     from ..core.waveform import FourierWaveform
+    from ..core.yaml_io import read_ros_parameters
     from .config import TwinConfig
 
     twin = TwinConfig.load()
@@ -130,6 +132,8 @@ def core_runner_errors(periods: int, seed: int, delay_periods: int = 1) -> tuple
         "ilc", PumpModel.load(config_file("model.yaml")),
         FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")), 1000.0,
         ilc=IlcSettings(update_delay_periods=delay_periods),
+        # the sensor the supervisor assumes: sensor.* of the model file, else its defaults
+        sensor=SensorDynamics.from_parameters(read_ros_parameters(config_file("model.yaml"))),
     )
     results = run_closed_loop(rig, controller, periods, delay_periods=delay_periods)
     reference = controller.reference_lpm
