@@ -60,7 +60,10 @@ def test_every_sample_is_recorded_while_both_cores_are_loaded(tmp_path, ros_doma
     try:
         graph.start(before_rig=lambda: monitor.wait_for_publishers(["duty_table", "reference"], 60.0))
         assert monitor.wait_for_periods(PERIODS, 240.0), f"only {len(monitor.metrics)} periods"
-        assert monitor.wait_for_recorder(60.0), "the recorder did not get every sample the pump sent"
+        # a sync point only: the recorder's status can lag its last write on a loaded machine (a
+        # loaded CI run timed out here with every sample in the bag); the bag, read after the
+        # recorder closed it, is the judge below
+        monitor.wait_for_recorder(60.0)
         pump = dict(monitor.status.get("sim_pump", {}))
     finally:
         stop_load(load)
