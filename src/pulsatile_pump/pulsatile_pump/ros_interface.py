@@ -14,8 +14,7 @@ import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-LPM_PER_M3S = 60000.0
-"""l/min per m³/s: topics carry SI flow (REP 103), config and reports use l/min."""
+from .core.units import LPM_PER_M3S  # noqa: F401
 
 # Relative topic names (REP 144), so a rig can be namespaced.
 FLOW = "flow"

@@ -6,8 +6,7 @@ by the contract alone. Units on topics are SI (m³/s); reports use l/min.
 
 from __future__ import annotations
 
-LPM_PER_M3S = 60000.0
-"""l/min per m³/s."""
+from ..core.units import LPM_PER_M3S  # noqa: F401
 
 FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 FLOAT64 = "std_msgs/msg/Float64"

@@ -41,11 +41,9 @@ from ..core.model import Actuator, PumpModel
 from ..core.paths import bags_dir, config_file
 from ..core.rig import SimulatedRig
 from ..core.sensor import SensorDynamics
+from ..core.units import LPM_PER_M3S
 from ..core.yaml_io import read_ros_parameters
 from .file_checks import check_files
-
-LPM_PER_M3S = 60000.0
-"""l/min per m³/s (as ros_interface, which this ROS-free path does not import)."""
 
 
 class ProgressPrinter:

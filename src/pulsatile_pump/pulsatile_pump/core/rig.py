@@ -22,11 +22,9 @@ from scipy import signal
 from .errors import PumpConfigError, require_range
 from .model import PumpModel
 from .sensor import MAX_SENSOR_DELAY_S, SensorDynamics, SensorLine
+from .units import LPM_PER_M3S
 from .windkessel import Windkessel, WindkesselLine
 from .yaml_io import dataclass_from_parameters, read_ros_parameters, write_ros_parameters
-
-LPM_PER_M3S = 60000.0
-"""l/min per m^3/s: the windkessel is in SI, the rig's flow in l/min."""
 
 
 @dataclass(frozen=True)
