@@ -35,6 +35,8 @@ from pulsatile_pump.core.control.optimum import constrained_optimum  # noqa: E40
 from pulsatile_pump.core.control.scenarios import changed_rig  # noqa: E402
 from pulsatile_pump.core.errors import PumpConfigError  # noqa: E402
 from pulsatile_pump.core.identification import identify_rig  # noqa: E402
+from pulsatile_pump.core.identification.config import IdentificationConfig  # noqa: E402
+from pulsatile_pump.core.identification.errors import IdentificationError  # noqa: E402
 from pulsatile_pump.core.metrics import period_error  # noqa: E402
 from pulsatile_pump.core.model import LogNonlinearity, PumpModel  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
@@ -114,7 +116,12 @@ def run_rig(task: tuple[int, dict, int, int]) -> dict:
     before = with_quadrants(plant_of(draw, base, after=False), quadrants)
     after = with_quadrants(plant_of(draw, base, after=True), quadrants)
     row = {"index": index, "draws": draw}
-    identified = identify_rig(SimulatedRig(before, replace(config, gain_drift_fraction=0.0)))
+    try:  # the lab knows its flowmeter's filter setting: the sensor is taken out of the fit
+        identified = identify_rig(SimulatedRig(before, replace(config, gain_drift_fraction=0.0)),
+                                  IdentificationConfig.load(), sensor=config.sensor)
+    except IdentificationError as exc:  # a rig the programme cannot identify counts as a failure
+        row.update({"identified_order": 0, "error": f"identification refused: {exc}"})
+        return row
     model = with_quadrants(identified.model, quadrants)
     row["identified_order"] = int(len(identified.model.denominator) - 1)
     quiet = replace(config, noise_rms_lpm=0.0, gain_drift_fraction=0.0)
@@ -164,8 +171,8 @@ def run_rig(task: tuple[int, dict, int, int]) -> dict:
 def summary(rows: list[dict]) -> dict:
     ok = [r for r in rows if "error" not in r]
 
-    def share(key: str) -> float:
-        return float(np.mean([bool(r[key]) for r in ok])) if ok else 0.0
+    def share(key: str) -> float:  # over every rig: one that could not be run is not within
+        return float(np.mean([bool(r.get(key, False)) for r in rows])) if rows else 0.0
 
     return {
         "rigs": len(rows),
