@@ -265,6 +265,15 @@ class IterativeLearningController:
             return filtered_lpm
         return np.fft.irfft(np.fft.rfft(filtered_lpm) * self._sensor_inverse, n=filtered_lpm.size)
 
+    def noise_in_loop_lpm(self, noise_lpm: np.ndarray) -> np.ndarray:
+        """One period of sensor noise as a table learned at gain 1 would put it into the flow in
+        the loop: metric-filtered, taken back through the sensor's inverse, within the band
+        that is learned (l/min, periodic)."""
+        noise = np.asarray(noise_lpm, dtype=float)
+        bins = np.fft.rfft(noise) * self.lifted._filter_gain * self._sensor_inverse
+        bins[~self._band] = 0.0
+        return np.fft.irfft(bins, n=noise.size)
+
     def table(self) -> np.ndarray:
         """Duty table to publish now (within the actuator's limits by construction).
 
@@ -336,8 +345,10 @@ class IterativeLearningController:
             padded[:band] = bins
             return np.fft.irfft(padded, n=rows, axis=0)
 
-        corrected = virtual + rows_of((law.ratio - 1.0)[:, None] * spectrum)
-        jacobian = scale[:, None] * corrected
+        def corrected_jacobian() -> np.ndarray:  # the model times g^ per harmonic of x
+            return scale[:, None] * (virtual + rows_of((law.ratio - 1.0)[:, None] * spectrum))
+
+        jacobian = corrected_jacobian()
         reg = self.settings.regularisation
         # the full step without the limits: what the model could remove is linear in the error,
         # so the law's prediction (m - what the step took) holds where the limits bind too;
@@ -352,8 +363,9 @@ class IterativeLearningController:
             removable, self.noise_bins(noise, relative=True),
             to_virtual=lambda bins: np.fft.rfft(rows_of(bins) / scale)[:band],
             to_flow=lambda bins: np.fft.rfft(rows_of(bins) * scale)[:band],
-            virtual_scale=virtual_scale,
+            virtual_scale=virtual_scale, table_virtual=spectrum @ self.coefficients,
         )
+        jacobian = corrected_jacobian()  # the step is taken on what the law knows now
         weight = np.full(band, 2.0)
         weight[0] = 1.0  # Parseval over the rows' rfft
         uncertainty = (virtual_scale**2 / rows) * np.real(

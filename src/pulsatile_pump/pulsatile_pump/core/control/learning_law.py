@@ -30,7 +30,11 @@ tests (a) their sum over the H harmonics, chi-square with 2H degrees of freedom,
 maximum (Bonferroni over H), each at half `false_alarm_per_period`. On detection every
 harmonic's P is raised to its moment estimate and var g back to its prior: harmonics the change
 moved are relearned at a gain near 1, the others keep averaging, and nothing of the table from
-before the change is held.
+before the change is held. The rig moved under a table that stayed, so the innovation is then
+nu = -(g_new - g^) X + e + v with X the whole table's virtual flow (not the last step's u):
+g is re-measured from it in the same period (a Kalman update on regressor X, its variance
+kept at least (model_uncertainty |dg^|)^2, as X is the model's), and the next step is taken
+on the new response instead of on the prior's caution (which left half the jump per period).
 """
 
 from __future__ import annotations
@@ -168,6 +172,7 @@ class HarmonicLearningLaw:
         to_virtual: Callable[[np.ndarray], np.ndarray] | None = None,
         to_flow: Callable[[np.ndarray], np.ndarray] | None = None,
         virtual_scale: float = 1.0,
+        table_virtual: np.ndarray | None = None,
     ) -> np.ndarray:
         """This period's removable error m and noise R_h (rfft bins) -> theta^, the error to remove.
 
@@ -176,7 +181,9 @@ class HarmonicLearningLaw:
         band bins between the two (identity by default), virtual_scale^2 is the mean square of
         the map's slope over the reference (relative error per count). The caller takes the
         step that removes theta^ on the corrected model under the uncertainty of g
-        (`ratio`, `ratio_variance`) and reports it with `taken`.
+        (`ratio`, `ratio_variance`) and reports it with `taken`. table_virtual: the virtual flow
+        of the table whose error m is (x bins); on a change the rig's response is measured
+        from it (`_remeasure_ratio`).
         """
         to_virtual = to_virtual or (lambda bins: bins)
         to_flow = to_flow or (lambda bins: bins)
@@ -193,8 +200,12 @@ class HarmonicLearningLaw:
             innovation = m - self.prior_mean
         if self.detect_change(innovation, self.prior + noise):
             self.changes_detected += 1
+            residual = self.prior + noise  # theta's uncertainty and the noise, before the change
             self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
             self.ratio_variance = np.maximum(self.ratio_variance, self.ratio_prior_variance)
+            if table_virtual is not None:
+                self._remeasure_ratio(to_virtual(innovation), residual / virtual_scale**2,
+                                      np.asarray(table_virtual, dtype=complex))
         gain = self.prior / (self.prior + noise)
         estimate = self.prior_mean + gain * innovation  # posterior theta^
         self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
@@ -241,6 +252,25 @@ class HarmonicLearningLaw:
         self.ratio = old_ratio + gain * innovation
         self.ratio_variance = old_variance * residual / (power * old_variance + residual)
         return (self.ratio - old_ratio) * u
+
+    def _remeasure_ratio(self, innovation: np.ndarray, residual: np.ndarray, table: np.ndarray) -> None:
+        """After a change: the table stayed, the rig moved, so nu = -(g_new - g^) X + e + v with
+        X the whole table's virtual flow (not the last step): one period measures the new
+        response wherever the table has content (var g falls as residual/|X|^2), and the next
+        step is taken on it instead of on the prior's caution. Prior: g^ with var g at its prior.
+        X is the model's (corrected by the old g^), so the change measured through it is known
+        to the model's relative precision: var g stays at least (model_uncertainty |dg^|)^2,
+        and the steps that follow refine it (without that floor a remeasured g^ off by a few %
+        was held as certain and the steps after the change could not correct it).
+        """
+        power = np.abs(table) ** 2
+        variance = self.ratio_variance
+        residual = np.maximum(residual, 1e-30)
+        gain = variance * np.conj(-table) / (power * variance + residual)
+        change = gain * innovation
+        self.ratio = self.ratio + change
+        self.ratio_variance = np.maximum(variance * residual / (power * variance + residual),
+                                         (self.settings.model_uncertainty * np.abs(change)) ** 2)
 
     def mismatch(self, significance: float = 1e-3) -> list[tuple[int, float, float]]:
         """Harmonics where the rig's response differs from the model's, significantly and by more
