@@ -121,9 +121,10 @@ def learned_noise_bound(config: RigConfig, controller: IterativeLearningControll
     """
     rng = np.random.default_rng(config.seed + 11)
     reference = controller.reference_lpm
-    errors = [period_error(reference + controller.noise_in_loop_lpm(
-        config.noise_rms_lpm * rng.standard_normal(reference.size)), reference, config.sample_rate_hz).mean_pct
-        for _ in range(periods)]
+    errors = []
+    for _ in range(periods):
+        noise = controller.noise_in_loop_lpm(config.noise_rms_lpm * rng.standard_normal(reference.size))
+        errors.append(period_error(reference + noise, reference, config.sample_rate_hz).mean_pct)
     return float(np.quantile(errors, quantile))
 
 

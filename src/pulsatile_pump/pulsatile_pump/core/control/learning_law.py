@@ -30,7 +30,9 @@ tests (a) their sum over the H harmonics, chi-square with 2H degrees of freedom,
 maximum (Bonferroni over H), each at half `false_alarm_per_period`. On detection every
 harmonic's P is raised to its moment estimate and var g back to its prior: harmonics the change
 moved are relearned at a gain near 1, the others keep averaging, and nothing of the table from
-before the change is held. The rig moved under a table that stayed, so the innovation is then
+before the change is held. An alarm has two explanations: g^ was wrong and the last step u
+showed it, or the rig moved under the table; the same test with g at its prior on u tells them
+apart. Only where no g within the prior explains it through u did the rig move, and then
 nu = -(g_new - g^) X + e + v with X the whole table's virtual flow (not the last step's u):
 g is re-measured from it in the same period (a Kalman update on regressor X, its variance
 kept at least (model_uncertainty |dg^|)^2, as X is the model's), and the next step is taken
@@ -161,9 +163,16 @@ class HarmonicLearningLaw:
 
     def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
         """Chi-square and max test on the normalised innovation; True: the rig changed."""
+        self.last_statistic = self._statistic(innovation, variance)
+        return self._exceeds(innovation, variance)
+
+    @staticmethod
+    def _statistic(innovation: np.ndarray, variance: np.ndarray) -> float:
+        return float(2.0 * (np.abs(innovation) ** 2 / variance).sum())
+
+    def _exceeds(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
         normalised = np.abs(innovation) ** 2 / variance
-        self.last_statistic = float(2.0 * normalised.sum())
-        return bool(self.last_statistic > self._sum_threshold or normalised.max() > self._max_threshold)
+        return bool(2.0 * normalised.sum() > self._sum_threshold or normalised.max() > self._max_threshold)
 
     def step(
         self,
@@ -203,7 +212,13 @@ class HarmonicLearningLaw:
             residual = self.prior + noise  # theta's uncertainty and the noise, before the change
             self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
             self.ratio_variance = np.maximum(self.ratio_variance, self.ratio_prior_variance)
-            if table_virtual is not None:
+            # two explanations: g^ was wrong and the last step u showed it (g anywhere in its
+            # prior), or the rig moved under the table; the same test with g's prior on the
+            # last step tells them apart: only an innovation that no g within the prior can
+            # give through u is a change of the rig, re-measured on the whole table
+            last = np.zeros(self.bins) if self._last_step is None else np.abs(self._last_step) ** 2
+            explained = residual + virtual_scale**2 * self.ratio_prior_variance * last
+            if table_virtual is not None and self._exceeds(innovation, explained):
                 self._remeasure_ratio(to_virtual(innovation), residual / virtual_scale**2,
                                       np.asarray(table_virtual, dtype=complex))
         gain = self.prior / (self.prior + noise)
