@@ -239,7 +239,8 @@ def main() -> int:
                     f"p1 {row['period_1_pct']:.2f} worst {row['worst_after_first_pct']:.2f} "
                     f"end {row['true_mean_pct'][-1]:.3f} (opt {row['optimum_after_pct']:.3f} floor "
                     f"{row['noise_floor_pct']:.3f}) within5 {row['within_by_period_5']} "
-                    f"after {row['within_5_after_step']} bounded {row['bounded']}")
+                    f"after {row['within_5_after_step']} bounded {row['bounded']} "
+                    f"(noise band {row['learned_noise_bound_pct']:.3f})")
                 print(f"[{time.time() - started:6.0f} s] {key} rig {row['index']:2d}: {tag}", flush=True)
             out[key] = summary(rows)
             s = out[key]
@@ -247,8 +248,8 @@ def main() -> int:
                   f"{s['share_within_5_after_step']:.2f}, bounded {s['share_bounded']:.2f}, "
                   f"frozen {s['frozen']}, right order {s['identification_right_order_share']:.2f}, "
                   f"failed {s['failed']}", flush=True)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=1, default=float))
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)  # after each quadrant
+            Path(args.out).write_text(json.dumps(out, indent=1, default=float))
     print(f"wrote {args.out}")
     return 0
 

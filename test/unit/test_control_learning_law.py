@@ -87,40 +87,6 @@ def test_ratio_of_rig_to_model_is_estimated_without_bias_from_the_innovations():
     assert law.mismatch() and law.mismatch()[0][0] == 0
 
 
-def run_synthetic_change(law, true_ratio_before, true_ratio_after, change_at=10, periods=14, table=40.0):
-    """One harmonic: the table's virtual flow X, the rig's response g times the model's; the rig
-    changes g at change_at under the same table (theta jumps by -(g_new - g_old) X)."""
-    rng = np.random.default_rng(5)
-    g, x, theta, left = true_ratio_before, table + 0j, 0.5 + 0j, []
-    for k in range(periods):
-        if k == change_at:
-            theta -= (true_ratio_after - g) * x
-            g = true_ratio_after
-        left.append(abs(theta))
-        estimate = law.step(np.array([theta + complex_noise(rng, 1e-4, 1)[0]]), np.array([1e-4]),
-                            table_virtual=np.array([x]))
-        step = law.step_factor() * estimate
-        law.taken(law.ratio * step, step)
-        x += step[0]
-        theta -= g * step[0]
-    return np.array(left)
-
-
-def test_after_a_change_the_rig_response_is_measured_from_the_table_and_the_next_step_removes_it():
-    """The gain at a harmonic falls from 1 to 0.7 under an unchanged table: the innovation is
-    -(0.7 - 1) X, so one period measures the new response and the next step removes nearly
-    all of the jump (the old law reset g's variance to its prior and kept g^ at 1: its step
-    c = 1/(1 + var) left half of the jump a period later)."""
-    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=1e-4),
-                              ratio_prior_variance=np.array([0.5]))
-    left = run_synthetic_change(law, 1.0, 0.7)
-    assert law.changes_detected >= 1
-    jump = left[10]
-    assert jump > 10.0  # 0.3 X
-    assert abs(law.ratio[0] - 0.7) < 0.3 * 0.3  # within the model's precision of the change
-    assert left[11] < 0.1 * jump, left[10:]
-
-
 @pytest.fixture(scope="module")
 def model():
     return identify_rig(SimulatedRig.load(config_file("sim_rig.yaml"))).model

@@ -345,10 +345,8 @@ class IterativeLearningController:
             padded[:band] = bins
             return np.fft.irfft(padded, n=rows, axis=0)
 
-        def corrected_jacobian() -> np.ndarray:  # the model times g^ per harmonic of x
-            return scale[:, None] * (virtual + rows_of((law.ratio - 1.0)[:, None] * spectrum))
-
-        jacobian = corrected_jacobian()
+        corrected = virtual + rows_of((law.ratio - 1.0)[:, None] * spectrum)
+        jacobian = scale[:, None] * corrected
         reg = self.settings.regularisation
         # the full step without the limits: what the model could remove is linear in the error,
         # so the law's prediction (m - what the step took) holds where the limits bind too;
@@ -363,9 +361,8 @@ class IterativeLearningController:
             removable, self.noise_bins(noise, relative=True),
             to_virtual=lambda bins: np.fft.rfft(rows_of(bins) / scale)[:band],
             to_flow=lambda bins: np.fft.rfft(rows_of(bins) * scale)[:band],
-            virtual_scale=virtual_scale, table_virtual=spectrum @ self.coefficients,
+            virtual_scale=virtual_scale,
         )
-        jacobian = corrected_jacobian()  # the step is taken on what the law knows now
         weight = np.full(band, 2.0)
         weight[0] = 1.0  # Parseval over the rows' rfft
         uncertainty = (virtual_scale**2 / rows) * np.real(

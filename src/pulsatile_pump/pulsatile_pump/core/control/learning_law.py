@@ -30,13 +30,7 @@ tests (a) their sum over the H harmonics, chi-square with 2H degrees of freedom,
 maximum (Bonferroni over H), each at half `false_alarm_per_period`. On detection every
 harmonic's P is raised to its moment estimate and var g back to its prior: harmonics the change
 moved are relearned at a gain near 1, the others keep averaging, and nothing of the table from
-before the change is held. An alarm has two explanations: g^ was wrong and the last step u
-showed it, or the rig moved under the table; the same test with g at its prior on u tells them
-apart. Only where no g within the prior explains it through u did the rig move, and then
-nu = -(g_new - g^) X + e + v with X the whole table's virtual flow (not the last step's u):
-g is re-measured from it in the same period (a Kalman update on regressor X, its variance
-kept at least (model_uncertainty |dg^|)^2, as X is the model's), and the next step is taken
-on the new response instead of on the prior's caution (which left half the jump per period).
+before the change is held.
 """
 
 from __future__ import annotations
@@ -163,16 +157,9 @@ class HarmonicLearningLaw:
 
     def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
         """Chi-square and max test on the normalised innovation; True: the rig changed."""
-        self.last_statistic = self._statistic(innovation, variance)
-        return self._exceeds(innovation, variance)
-
-    @staticmethod
-    def _statistic(innovation: np.ndarray, variance: np.ndarray) -> float:
-        return float(2.0 * (np.abs(innovation) ** 2 / variance).sum())
-
-    def _exceeds(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
         normalised = np.abs(innovation) ** 2 / variance
-        return bool(2.0 * normalised.sum() > self._sum_threshold or normalised.max() > self._max_threshold)
+        self.last_statistic = float(2.0 * normalised.sum())
+        return bool(self.last_statistic > self._sum_threshold or normalised.max() > self._max_threshold)
 
     def step(
         self,
@@ -181,7 +168,6 @@ class HarmonicLearningLaw:
         to_virtual: Callable[[np.ndarray], np.ndarray] | None = None,
         to_flow: Callable[[np.ndarray], np.ndarray] | None = None,
         virtual_scale: float = 1.0,
-        table_virtual: np.ndarray | None = None,
     ) -> np.ndarray:
         """This period's removable error m and noise R_h (rfft bins) -> theta^, the error to remove.
 
@@ -190,9 +176,7 @@ class HarmonicLearningLaw:
         band bins between the two (identity by default), virtual_scale^2 is the mean square of
         the map's slope over the reference (relative error per count). The caller takes the
         step that removes theta^ on the corrected model under the uncertainty of g
-        (`ratio`, `ratio_variance`) and reports it with `taken`. table_virtual: the virtual flow
-        of the table whose error m is (x bins); on a change the rig's response is measured
-        from it (`_remeasure_ratio`).
+        (`ratio`, `ratio_variance`) and reports it with `taken`.
         """
         to_virtual = to_virtual or (lambda bins: bins)
         to_flow = to_flow or (lambda bins: bins)
@@ -209,18 +193,8 @@ class HarmonicLearningLaw:
             innovation = m - self.prior_mean
         if self.detect_change(innovation, self.prior + noise):
             self.changes_detected += 1
-            residual = self.prior + noise  # theta's uncertainty and the noise, before the change
             self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
             self.ratio_variance = np.maximum(self.ratio_variance, self.ratio_prior_variance)
-            # two explanations: g^ was wrong and the last step u showed it (g anywhere in its
-            # prior), or the rig moved under the table; the same test with g's prior on the
-            # last step tells them apart: only an innovation that no g within the prior can
-            # give through u is a change of the rig, re-measured on the whole table
-            last = np.zeros(self.bins) if self._last_step is None else np.abs(self._last_step) ** 2
-            explained = residual + virtual_scale**2 * self.ratio_prior_variance * last
-            if table_virtual is not None and self._exceeds(innovation, explained):
-                self._remeasure_ratio(to_virtual(innovation), residual / virtual_scale**2,
-                                      np.asarray(table_virtual, dtype=complex))
         gain = self.prior / (self.prior + noise)
         estimate = self.prior_mean + gain * innovation  # posterior theta^
         self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
@@ -267,25 +241,6 @@ class HarmonicLearningLaw:
         self.ratio = old_ratio + gain * innovation
         self.ratio_variance = old_variance * residual / (power * old_variance + residual)
         return (self.ratio - old_ratio) * u
-
-    def _remeasure_ratio(self, innovation: np.ndarray, residual: np.ndarray, table: np.ndarray) -> None:
-        """After a change: the table stayed, the rig moved, so nu = -(g_new - g^) X + e + v with
-        X the whole table's virtual flow (not the last step): one period measures the new
-        response wherever the table has content (var g falls as residual/|X|^2), and the next
-        step is taken on it instead of on the prior's caution. Prior: g^ with var g at its prior.
-        X is the model's (corrected by the old g^), so the change measured through it is known
-        to the model's relative precision: var g stays at least (model_uncertainty |dg^|)^2,
-        and the steps that follow refine it (without that floor a remeasured g^ off by a few %
-        was held as certain and the steps after the change could not correct it).
-        """
-        power = np.abs(table) ** 2
-        variance = self.ratio_variance
-        residual = np.maximum(residual, 1e-30)
-        gain = variance * np.conj(-table) / (power * variance + residual)
-        change = gain * innovation
-        self.ratio = self.ratio + change
-        self.ratio_variance = np.maximum(variance * residual / (power * variance + residual),
-                                         (self.settings.model_uncertainty * np.abs(change)) ** 2)
 
     def mismatch(self, significance: float = 1e-3) -> list[tuple[int, float, float]]:
         """Harmonics where the rig's response differs from the model's, significantly and by more
