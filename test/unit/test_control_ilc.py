@@ -262,3 +262,21 @@ def test_a_period_not_learned_moves_the_plant_state_on(model):
         table = controller.period_not_learned() if k % 3 == 2 else controller.update(block.flow_lpm)
     assert np.all(np.array(means[4:]) <= 0.3), means
     assert controller.state()["periods_learned"] == 16 - 5 - 1  # five refused, the start-up
+
+
+def test_noise_in_the_loop_is_the_learned_band_of_the_noise_taken_back_through_the_sensor(model):
+    """What a gain-1 step would take of one period's sensor noise into the flow in the loop:
+    nothing above the learned band, less than the raw noise (the metric's 10 Hz filter), and
+    more behind a slow flowmeter filter (its inverse lifts the band's upper harmonics)."""
+    from pulsatile_pump.core.sensor import SensorDynamics
+
+    noise = 0.01 * np.random.default_rng(4).standard_normal(optimum_reference().size)
+    spread = {}
+    for cutoff in (160.0, 10.0):
+        controller = IterativeLearningController(model, WAVEFORM, sensor=SensorDynamics(cutoff, 2, 0.0))
+        in_loop = controller.noise_in_loop_lpm(noise)
+        bins = np.fft.rfftfreq(noise.size, d=1e-3)
+        assert np.allclose(np.fft.rfft(in_loop)[bins > 2 * controller.settings.metric_cutoff_hz], 0.0)
+        spread[cutoff] = float(np.std(in_loop))
+    assert 0.0 < spread[160.0] < np.std(noise)
+    assert spread[10.0] > 1.03 * spread[160.0], spread  # about 6 % more: the metric's filter is at 10 Hz too
