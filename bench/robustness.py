@@ -7,6 +7,9 @@ the waveform is feasible, dead band 0-5 %, sensor noise 0.002-0.05 l/min, flowme
 30 periods with a load step (gain, resonance and map drawn again) at period 15. Per rig: the
 constrained optimum before and after the step, the noise floor (the sensor noise alone in the
 metric), periods to converge, worst period after the first, true and measured error.
+Shares are judged on the flow in the loop; "bounded" allows, beyond twice period 1 (twice the
+first changed period after the step), the error one period's sensor noise can add once learned
+(`learned_noise_bound`); the bare rule is reported beside it.
 
     python -P bench/robustness.py [--rigs 50] [--jobs 2] [--periods 30] [--quadrants 1 4] [--only 3,7]
 
