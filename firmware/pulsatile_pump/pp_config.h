@@ -6,7 +6,7 @@
 
 #define PP_PROTOCOL_VERSION 1
 #define PP_FW_VERSION_MAJOR 1
-#define PP_FW_VERSION_MINOR 0
+#define PP_FW_VERSION_MINOR 1  // 1.1: chained play-once (PP_CAP_CHAIN)
 
 // Four-quadrant option: a direction pin for an H-bridge. 0 = one quadrant (SSR, duty 0..1).
 #ifndef PP_FOUR_QUADRANT

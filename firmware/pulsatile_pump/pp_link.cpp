@@ -30,6 +30,8 @@ static uint16_t s_bad_crc = 0, s_bad_frame = 0, s_nacks_dropped = 0;
 static bool s_up_active = false;
 static uint8_t s_up_kind = 0;
 static uint16_t s_up_n = 0, s_up_crc = 0, s_up_received = 0;
+static uint8_t s_up_buf = 0;          // fixed at TABLE_BEGIN: the playing chunk may end meanwhile
+static bool s_up_follower = false;    // the next chunk of the chained play-once playing
 
 static void send_frame(uint8_t type, uint8_t seq, const uint8_t *payload, uint8_t n, bool is_reply) {
   uint8_t out[PP_MAX_ENCODED + 1];
@@ -76,7 +78,7 @@ void link_send_hello(uint8_t seq) {
   p[0] = PP_PROTOCOL_VERSION;
   p[1] = PP_FW_VERSION_MAJOR;
   p[2] = PP_FW_VERSION_MINOR;
-  p[3] = (PP_FOUR_QUADRANT ? PP_CAP_FOUR_QUADRANT : 0) | (PP_HAVE_SD ? PP_CAP_SD : 0) | PP_CAP_EEPROM;
+  p[3] = (PP_FOUR_QUADRANT ? PP_CAP_FOUR_QUADRANT : 0) | (PP_HAVE_SD ? PP_CAP_SD : 0) | PP_CAP_EEPROM | PP_CAP_CHAIN;
   pp_put_u16(p + 4, PP_TABLE_CAPACITY);
   pp_put_u16(p + 6, PP_EE_CAPACITY);
   pp_put_u16(p + 8, player_rate());
@@ -114,6 +116,13 @@ static void send_status(uint8_t seq) {
   pp_put_u16(p + 28, s_bad_frame);
   pp_put_u16(p + 30, s_nacks_dropped);
   send_frame(PP_T_STATUS, seq, p, 32, true);
+}
+
+static uint16_t chain_started() {
+  uint16_t crc, started;
+  uint32_t tick;
+  player_take_chain(&crc, &started, &tick);
+  return started;
 }
 
 static int16_t q15_at(const uint8_t *p) { return (int16_t)pp_get_u16(p); }
@@ -175,12 +184,14 @@ static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t n) {
       if (n != 5) return nack(type, seq, PP_R_BAD_LENGTH, 5);
       uint8_t kind = p[0];
       uint16_t len = pp_get_u16(p + 1);
-      if (kind > PP_KIND_ONCE) return nack(type, seq, PP_R_OUT_OF_RANGE, 0);
+      if (kind > PP_KIND_CHAIN_LAST) return nack(type, seq, PP_R_OUT_OF_RANGE, 0);
       if (len == 0) return nack(type, seq, PP_R_OUT_OF_RANGE, 1);
       if (len > PP_TABLE_CAPACITY) return nack(type, seq, PP_R_TABLE_TOO_BIG, PP_TABLE_CAPACITY);
       if (storage_saving()) return nack(type, seq, PP_R_BUSY, 1);
-      if (player_busy_once()) return nack(type, seq, PP_R_BUSY, 2);
-      player_cancel_next();
+      s_up_active = false;
+      uint8_t busy = player_begin_upload(kind, &s_up_buf, &s_up_follower);
+      if (busy == PP_BUSY_CHAIN_OVER) return nack(type, seq, PP_R_CHAIN_OVER, chain_started());
+      if (busy) return nack(type, seq, PP_R_BUSY, busy);
       s_up_active = true;
       s_up_kind = kind;
       s_up_n = len;
@@ -195,7 +206,7 @@ static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t n) {
       uint16_t k = (uint16_t)((n - 2) / 2);
       if (first > s_up_received) return nack(type, seq, PP_R_CHUNK_GAP, s_up_received);
       if ((uint32_t)first + k > s_up_n) return nack(type, seq, PP_R_OUT_OF_RANGE, 0);
-      int16_t *dst = pp_tables[player_upload_buffer()];
+      int16_t *dst = pp_tables[s_up_buf];
       for (uint16_t i = 0; i < k; ++i) dst[first + i] = q15_at(p + 2 + 2 * i);
       if (first + k > s_up_received) s_up_received = first + k;
       return ack(type, seq);
@@ -204,11 +215,17 @@ static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t n) {
       if (n != 0) return nack(type, seq, PP_R_BAD_LENGTH, 0);
       if (!s_up_active) return nack(type, seq, PP_R_NO_UPLOAD, 0);
       if (s_up_received != s_up_n) return nack(type, seq, PP_R_INCOMPLETE, s_up_received);
-      uint16_t crc = pp_crc16((const uint8_t *)pp_tables[player_upload_buffer()], 2 * s_up_n, 0xFFFF);
+      uint16_t crc = pp_crc16((const uint8_t *)pp_tables[s_up_buf], 2 * s_up_n, 0xFFFF);
       s_up_active = false;
       if (crc != s_up_crc) return nack(type, seq, PP_R_TABLE_CRC, crc);
-      if (s_up_kind == PP_KIND_ONCE) player_arm_once(s_up_n, crc);
-      else player_arm_periodic(s_up_n, crc);
+      if (s_up_kind == PP_KIND_PERIODIC) {
+        player_arm_periodic(s_up_n, crc);
+      } else {
+        bool open = s_up_kind == PP_KIND_CHAIN_FIRST || s_up_kind == PP_KIND_CHAIN_MORE;
+        if (!player_arm_once(s_up_n, crc, s_up_buf, open, s_up_follower)) {
+          return nack(type, seq, PP_R_CHAIN_OVER, chain_started());  // underrun or stop meanwhile
+        }
+      }
       s_hb_tripped = false;
       return ack(type, seq);
     }
@@ -313,6 +330,13 @@ void link_send_events() {
   uint8_t ev = player_take_events(&crc, &idx);
   if (ev & PP_EV_SWAPPED) send_event(PP_E_TABLE_SWAPPED, crc, idx);
   if (ev & PP_EV_ONCE_STARTED) send_event(PP_E_ONCE_STARTED, 0, 0);
+  if (ev & (PP_EV_CHAIN_NEXT | PP_EV_CHAIN_UNDERRUN)) {
+    uint16_t chain_crc, started;
+    uint32_t underrun_tick;
+    player_take_chain(&chain_crc, &started, &underrun_tick);
+    if (ev & PP_EV_CHAIN_NEXT) send_event(PP_E_CHAIN_NEXT, chain_crc, started);
+    if (ev & PP_EV_CHAIN_UNDERRUN) send_event(PP_E_CHAIN_UNDERRUN, started, underrun_tick);
+  }
   if (ev & PP_EV_ONCE_DONE) send_event(PP_E_ONCE_DONE, 0, 0);
   uint16_t written = 0;
   int8_t s = storage_poll(&written);

@@ -18,6 +18,17 @@ static volatile uint16_t s_next_len = 0, s_next_crc = 0;
 static volatile uint8_t s_next_pending = 0;
 static volatile uint16_t s_once_len = 0, s_once_crc = 0;
 static volatile uint8_t s_once_pending = 0;
+static volatile uint8_t s_once_sel = 0;          // buffer the play-once (chunk) playing reads
+// Chained play-once: the chunk playing promised a follower (s_chain_open); the follower, once
+// committed, waits in the other buffer and takes over at the sample after the last one.
+static volatile uint8_t s_chain_open = 0, s_chain_next_pending = 0, s_chain_next_open = 0;
+static volatile uint8_t s_chain_cont = 0;        // next sample starts a follower: no boundary
+static volatile uint16_t s_chain_next_len = 0, s_chain_next_crc = 0;
+static volatile uint16_t s_chain_started = 0;    // chunks of this chain started
+static volatile uint32_t s_chain_underrun_tick = 0;
+// The run that reads a play-once's last sample writes it for the next PWM period; the STOP that
+// follows must let that period play out (one run writing 0) before it disconnects the pin.
+static volatile uint8_t s_once_tail = 0;
 static volatile uint16_t s_idx = 0;
 static volatile int16_t s_offset = 0, s_offset_next = 0;
 static volatile uint8_t s_offset_pending = 0;
@@ -126,6 +137,8 @@ void player_stop() {
     s_next_pending = 0;
     s_once_pending = 0;
     s_once_active = 0;
+    s_chain_open = s_chain_next_pending = s_chain_cont = 0;
+    s_once_tail = 0;
   }
 }
 
@@ -134,6 +147,7 @@ void player_stream(int16_t duty_q15) {
     s_stream_target = duty_q15;
     s_once_pending = 0;
     s_once_active = 0;
+    s_chain_open = s_chain_next_pending = s_chain_cont = 0;
     s_next_pending = 0;
     s_mode = PP_MODE_STREAM;
     // Without a slew limit the register is written now (the timer still applies it at the
@@ -159,9 +173,29 @@ void player_offset(int16_t offset_q15) {
 
 uint8_t player_mode() { return s_mode; }
 uint8_t player_upload_buffer() { return (uint8_t)(1 - s_play_sel); }
-bool player_busy_once() { return s_once_pending || s_once_active; }
 bool player_next_pending() { return s_next_pending; }
-void player_cancel_next() { s_next_pending = 0; }
+
+uint8_t player_begin_upload(uint8_t kind, uint8_t *buf, bool *follower) {
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    bool follows = PP_KIND_IS_FOLLOWER(kind);
+    if (follows && !(s_once_active && s_chain_open)) return PP_BUSY_CHAIN_OVER;
+    if (follows) {
+      if (s_chain_next_pending) return 3;  // both buffers in use: wait for CHAIN_NEXT
+      *buf = (uint8_t)(1 - s_once_sel);
+      *follower = true;
+      if (*buf == s_play_sel) {            // the follower overwrites the periodic table
+        s_play_len = 0;
+        s_play_crc = 0;
+      }
+      return 0;
+    }
+    if (s_once_pending || s_once_active) return 2;  // a new programme needs STOP first
+    s_next_pending = 0;                    // the upload overwrites the spare buffer
+    *buf = (uint8_t)(1 - s_play_sel);
+    *follower = false;
+  }
+  return 0;
+}
 
 void player_arm_periodic(uint16_t n, uint16_t crc) {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
@@ -183,19 +217,33 @@ void player_arm_periodic(uint16_t n, uint16_t crc) {
   }
 }
 
-void player_arm_once(uint16_t n, uint16_t crc) {
+bool player_arm_once(uint16_t n, uint16_t crc, uint8_t buf, bool open, bool follower) {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    if (follower) {
+      if (!(s_once_active && s_chain_open) || s_chain_next_pending) return false;  // underrun or stop
+      s_chain_next_len = n;
+      s_chain_next_crc = crc;
+      s_chain_next_open = open;
+      s_chain_next_pending = 1;          // takes over after the playing chunk's last sample
+      return true;
+    }
+    s_once_sel = buf;
     s_once_len = n;
     s_once_crc = crc;
+    s_chain_open = open;
+    s_chain_next_pending = 0;
+    s_chain_cont = 0;
     if (s_mode == PP_MODE_PERIODIC) {
       s_once_pending = 1;                // starts at the next boundary
     } else {
       s_once_active = 1;
+      s_chain_started = 1;
       s_idx = 0;
       s_mode = PP_MODE_ONCE;
       s_events |= PP_EV_ONCE_STARTED;
     }
   }
+  return true;
 }
 
 const int16_t *player_periodic_table(uint16_t *n, uint16_t *crc, int16_t *offset_q15) {
@@ -210,8 +258,9 @@ const int16_t *player_periodic_table(uint16_t *n, uint16_t *crc, int16_t *offset
 void player_snapshot(PPSnapshot *s) {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
     s->mode = s_mode;
-    s->flags = (s_next_pending ? PP_F_NEXT_PENDING : 0) | (s_offset_pending ? PP_F_OFFSET_PENDING : 0) |
-               (s_once_pending ? PP_F_ONCE_PENDING : 0);
+    s->flags = ((s_next_pending || s_chain_next_pending) ? PP_F_NEXT_PENDING : 0) |
+               (s_offset_pending ? PP_F_OFFSET_PENDING : 0) | (s_once_pending ? PP_F_ONCE_PENDING : 0) |
+               (s_chain_open ? PP_F_CHAIN_OPEN : 0);
     s->applied_q15 = s_applied;
     s->offset_q15 = s_offset;
     s->period_index = s_period_index;
@@ -244,6 +293,14 @@ uint8_t player_take_events(uint16_t *swapped_crc, uint32_t *swapped_index) {
     *swapped_index = s_swapped_index;
   }
   return ev;
+}
+
+void player_take_chain(uint16_t *crc, uint16_t *started, uint32_t *underrun_tick) {
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    *crc = s_once_crc;
+    *started = s_chain_started;
+    *underrun_tick = s_chain_underrun_tick;
+  }
 }
 
 void player_reset_isr_max() { ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { s_isr_max = 0; } }
@@ -309,10 +366,13 @@ ISR(TIMER1_OVF_vect) {
   int16_t target = 0;
   uint8_t mode = s_mode;
   if (mode == PP_MODE_PERIODIC || mode == PP_MODE_ONCE) {
-    if (s_idx == 0) {  // period boundary: the only place a table, an offset or a programme changes
+    if (s_idx == 0 && s_chain_cont) {
+      s_chain_cont = 0;  // a chained chunk continues the programme: no period, no sync pulse
+    } else if (s_idx == 0) {  // period boundary: the only place a table, an offset or a programme changes
       if (mode == PP_MODE_PERIODIC && s_once_pending) {
         s_once_pending = 0;
         s_once_active = 1;
+        s_chain_started = 1;
         mode = s_mode = PP_MODE_ONCE;
         s_events |= PP_EV_ONCE_STARTED;
       } else if (mode == PP_MODE_PERIODIC && s_next_pending) {
@@ -337,12 +397,30 @@ ISR(TIMER1_OVF_vect) {
       s_period.table_crc = (mode == PP_MODE_ONCE) ? s_once_crc : s_play_crc;
     }
     if (mode == PP_MODE_ONCE) {
-      target = pp_tables[1 - s_play_sel][s_idx];
+      target = pp_tables[s_once_sel][s_idx];
       if (++s_idx >= s_once_len) {
         s_idx = 0;
-        s_once_active = 0;
-        s_mode = PP_MODE_STOP;           // the next run disconnects the output
-        s_events |= PP_EV_ONCE_DONE;
+        if (s_chain_next_pending) {      // seamless: the follower's sample 0 is the next sample
+          s_once_sel = (uint8_t)(1 - s_once_sel);
+          s_once_len = s_chain_next_len;
+          s_once_crc = s_chain_next_crc;
+          s_chain_open = s_chain_next_open;
+          s_chain_next_pending = 0;
+          s_chain_cont = 1;
+          ++s_chain_started;
+          s_events |= PP_EV_CHAIN_NEXT;
+        } else {
+          s_once_active = 0;
+          s_once_tail = 1;
+          s_mode = PP_MODE_STOP;         // after the last sample the output is 0: nothing stale plays
+          if (s_chain_open) {            // the host was late: underrun, the pump stops
+            s_chain_open = 0;
+            s_chain_underrun_tick = s_tick;
+            s_events |= PP_EV_CHAIN_UNDERRUN;
+          } else {
+            s_events |= PP_EV_ONCE_DONE;
+          }
+        }
       }
     } else {
       target = sat_add(pp_tables[s_play_sel][s_idx], s_offset);
@@ -350,6 +428,9 @@ ISR(TIMER1_OVF_vect) {
     }
   } else if (mode == PP_MODE_STREAM) {
     target = s_stream_target;
+  } else if (s_once_tail) {
+    s_once_tail = 0;                     // the last sample plays now; 0 from the next period on
+    OCR1A = 0;
   } else {
     pwm_connect(false);
     OCR1A = 0;

@@ -34,6 +34,8 @@ struct PPSnapshot {
 #define PP_EV_SWAPPED 0x01
 #define PP_EV_ONCE_DONE 0x02
 #define PP_EV_ONCE_STARTED 0x04
+#define PP_EV_CHAIN_NEXT 0x08
+#define PP_EV_CHAIN_UNDERRUN 0x10
 
 void player_init(uint16_t rate_hz);
 bool player_set_rate(uint16_t rate_hz);  // false unless stopped or streaming; callers check pp_rate_ok
@@ -45,12 +47,17 @@ void player_stop();                 // duty 0 at once: OC1A disconnected, pin dr
 void player_stream(int16_t duty_q15);
 void player_offset(int16_t offset_q15);
 uint8_t player_mode();
-uint8_t player_upload_buffer();     // the buffer not being played
-bool player_busy_once();            // play-once pending or playing (its buffer is in use)
+uint8_t player_upload_buffer();     // the buffer not being played (periodic tables, EEPROM, SD)
+// Where a host upload of `kind` goes: 0 and its buffer (follower: the next chunk of the chained
+// play-once now playing), or the NACK BUSY detail (2 a play-once holds the buffers, 3 the
+// chain's next chunk is already armed). A periodic upload cancels a pending table swap.
+uint8_t player_begin_upload(uint8_t kind, uint8_t *buf, bool *follower);
 bool player_next_pending();
-void player_cancel_next();          // an upload is about to overwrite the spare buffer
 void player_arm_periodic(uint16_t n, uint16_t crc);  // table in player_upload_buffer()
-void player_arm_once(uint16_t n, uint16_t crc);
+// A play-once table (or chunk) in `buf`; open: a follower chunk will come (kind CHAIN). A
+// follower is armed to take over at the playing chunk's end; false when that chain is over.
+bool player_arm_once(uint16_t n, uint16_t crc, uint8_t buf, bool open, bool follower);
+void player_take_chain(uint16_t *crc, uint16_t *started, uint32_t *underrun_tick);
 const int16_t *player_periodic_table(uint16_t *n, uint16_t *crc, int16_t *offset_q15);
 void player_snapshot(PPSnapshot *s);
 bool player_take_period(PPPeriodEvent *e);

@@ -241,7 +241,9 @@ class ArduinoBridge(LifecycleNode):
         if session is None:
             return self._refuse(what, f"node is {self._state_label()}, not configured")
         capacity = session.hello.table_capacity if session.hello else None
-        if capacity is not None and data.size > capacity:
+        # a play-once longer than a table is fed chunk by chunk by firmware 1.1+ (chained play-once)
+        chained = what == "play_once_table" and session.hello is not None and session.hello.chained_play_once
+        if capacity is not None and data.size > capacity and not chained:
             return self._refuse(
                 what, f"{data.size} samples, the firmware holds at most {capacity} (RAM: two buffers)"
             )
@@ -344,6 +346,7 @@ class ArduinoBridge(LifecycleNode):
                 "firmware_version": s.get("firmware", {}).get("version", "unknown"),
                 "tx_frames": link.get("tx_frames", 0), "rx_frames": link.get("rx_frames", 0),
                 "stop_latched": self.latched_stop.latched, "last_error": s.get("last_error", ""),
+                **play_once_progress(s.get("play_once")),
             },
             faults={
                 "host_rx_errors": sum(link.get("rx_errors", {}).values()),
@@ -352,12 +355,23 @@ class ArduinoBridge(LifecycleNode):
                 "nacks": sum(link.get("nacks", {}).values()), "retransmits": link.get("retransmits", 0),
                 "timeouts": link.get("timeouts", 0), "reconnects": s.get("reconnects", 0),
                 "firmware_resets": s.get("firmware_resets", 0),
+                "play_once_underruns": s.get("chain_underruns", 0),
             },
             error="" if s["connected"] or not active else (
                 f"no link to the firmware on {self.params['port']} ({s.get('last_error') or 'connecting'})"
             ),
             warning="stopped (latched): call resume" if self.latched_stop.latched else "",
         )
+
+
+def play_once_progress(chain: dict | None) -> dict[str, object]:
+    """/diagnostics values of a chained play-once: chunks committed and started of all, its state."""
+    if not chain:
+        return {}
+    return {
+        "play_once_state": chain["state"],
+        "play_once_chunks": f"{chain['started']} started, {chain['committed']} committed of {chain['chunks']}",
+    }
 
 
 def main(args: list[str] | None = None) -> int:

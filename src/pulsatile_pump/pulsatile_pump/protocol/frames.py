@@ -65,6 +65,7 @@ class NackReason(IntEnum):
     BAD_VERSION = 15
     NOT_STOPPED = 16
     RX_OVERFLOW = 17
+    CHAIN_OVER = 18
 
 
 # NACKs that mean "the frame was not understood": the request is sent again as it was.
@@ -87,6 +88,11 @@ class TableKind(IntEnum):
 
     PERIODIC = 0
     ONCE = 1
+    # a chained play-once (firmware 1.1, CAP_CHAIN): its first chunk, a follower with another
+    # to come, the last follower
+    CHAIN_FIRST = 2
+    CHAIN_MORE = 3
+    CHAIN_LAST = 4
 
 
 class EventCode(IntEnum):
@@ -98,6 +104,8 @@ class EventCode(IntEnum):
     TABLE_SWAPPED = 4
     ONCE_STARTED = 5
     SAVE_FAILED = 6
+    CHAIN_NEXT = 7
+    CHAIN_UNDERRUN = 8
 
 
 class FrameError(ValueError):

@@ -119,6 +119,11 @@ class Hello:
         return bool(self.caps & 0x01)
 
     @property
+    def chained_play_once(self) -> bool:
+        """Firmware 1.1+: a play-once longer than one table plays as a chain of chunks."""
+        return bool(self.caps & 0x08)
+
+    @property
     def reset_cause(self) -> str:
         """MCUSR bits at boot: watchdog, brown-out, external (reset pin) or power-on."""
         names = [(0x08, "watchdog"), (0x04, "brown-out"), (0x02, "external"), (0x01, "power-on")]

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 
 import serial
 
-from .frames import EventCode, Frame, Mode, MsgType, TableKind
+from .chain import ChainFeed
+from .frames import EventCode, Frame, Mode, MsgType, NackReason, TableKind
 from .link import LinkError, LinkTimeout, NackError, PortLost, SerialLink
 from .messages import Event, Hello, PeriodEvent, Status, q15_to_duty
 from .sdtable import STATUS_NAMES
@@ -98,6 +99,8 @@ class PumpSession:
         self._link_totals: dict[str, object] = {}
         self._inactive_stopped = False
         self._fw_rate: int | None = None
+        self.chain: ChainFeed | None = None  # a play-once longer than the firmware's table
+        self.chain_underruns = 0
 
     # -- host side ------------------------------------------------------------------------
     def start(self) -> None:
@@ -217,6 +220,9 @@ class PumpSession:
                     self._diag("eeprom", "EEPROM save failed verification")
                 elif ev2.code == EventCode.TABLE_SWAPPED:
                     self.armed_crc = ev2.arg
+                elif ev2.code in (EventCode.ONCE_STARTED, EventCode.CHAIN_NEXT, EventCode.CHAIN_UNDERRUN,
+                                  EventCode.ONCE_DONE):
+                    self._on_chain_event(ev2)
                 self.diagnostics.append(f"{time.strftime('%H:%M:%S')} event {ev2.name} arg={ev2.arg}")
             elif frame.type == MsgType.HELLO_REPLY and frame.seq == 0:
                 with self._wake:
@@ -224,6 +230,26 @@ class PumpSession:
                     self._wake.notify_all()
         except ValueError as exc:
             self._diag("bad_payload", f"{frame.type_name}: {exc}")
+
+    def _on_chain_event(self, event: Event) -> None:
+        """Reader thread: the chained play-once's progress; wakes the worker to feed it."""
+        with self._wake:
+            chain = self.chain
+            if chain is None:
+                return
+            if event.code == EventCode.ONCE_STARTED:
+                chain.on_started(1)
+            elif event.code == EventCode.CHAIN_NEXT:
+                chain.on_started(event.arg2)
+            elif event.code == EventCode.ONCE_DONE:
+                chain.on_done()
+            else:
+                chain.on_underrun(event.arg)
+                self.chain_underruns += 1
+            self._wake.notify_all()
+        if event.code == EventCode.CHAIN_UNDERRUN:
+            self._diag("chain_underrun", f"play-once chunk {event.arg} of {chain.chunks} ended before the next "
+                       f"was committed: the firmware stopped (duty 0)")
 
     def _on_lost(self, exc: Exception) -> None:
         with self._wake:
@@ -273,6 +299,7 @@ class PumpSession:
             self._applied["save"] = self.desired.versions["save"]
             if self.desired.mode in ("stream", "once"):
                 self.desired.mode = "stopped"
+            self._end_chain()
             table = self.desired.table
             periodic = self.desired.mode == "periodic"
         self.armed_crc = None
@@ -308,6 +335,7 @@ class PumpSession:
                     self._micros_epoch, self._last_micros = 0, None
                     self._resync()
                 self._apply_changes()
+                self._feed_chain()
                 now = time.monotonic()
                 if now >= next_poll:
                     next_poll = now + self.heartbeat_period_s
@@ -327,13 +355,44 @@ class PumpSession:
                 self._diag("link", str(exc))
 
     def _has_changes(self) -> bool:
+        if self.chain is not None and self.active and self.chain.next_chunk() is not None:
+            return True
         return any(self.desired.versions[k] != self._applied[k] for k in self.desired.versions)
+
+    def _end_chain(self) -> None:
+        """Stop feeding (a stop, another mode, a reset): the firmware's chain ends in an underrun
+        or was already stopped; what was not committed is never sent."""
+        if self.chain is not None and self.chain.state in ("feeding", "fed"):
+            self.chain.state = "cancelled"
+
+    def _feed_chain(self) -> None:
+        """Upload the chained play-once's next chunk once the firmware has a buffer free for it."""
+        with self._wake:
+            chain = self.chain
+            job = chain.next_chunk() if chain is not None and self.active else None
+        if job is None:
+            return
+        piece, kind = job
+        try:
+            self._link.upload_table(piece, kind)
+        except NackError as exc:
+            if exc.nack.reason == NackReason.BUSY:
+                return  # the chunk before has not started yet: STATUS or CHAIN_NEXT says when
+            self._diag("nack_play_once", str(exc))
+            with self._wake:
+                chain.on_underrun(chain.started)
+            return
+        with self._wake:
+            chain.on_committed()
 
     def _poll_status(self) -> None:
         status = self._link.status()
         self.last_status = status
         if status.mode == Mode.PERIODIC:
             self.armed_crc = status.play_crc
+        if self.chain is not None:
+            with self._wake:
+                self.chain.on_status(status.mode == Mode.ONCE, status.flags)
         if self.on_status:
             self.on_status(status, self._firmware_time_s(status.micros))
 
@@ -357,6 +416,8 @@ class PumpSession:
         self._inactive_stopped = False
         if not changed:
             return
+        if changed & {"stop", "table", "duty", "once"}:
+            self._end_chain()
         if "stop" in changed:
             self._guard(link.stop, "stop")
             self._stop_done.set()
@@ -377,7 +438,15 @@ class PumpSession:
         elif "offset" in changed:
             self._guard(lambda: link.offset(offset), "offset")
         if mode == "once" and once and "once" in changed:
-            self._guard(lambda: link.upload_table(once, TableKind.ONCE), "play_once")
+            capacity = self.hello.table_capacity if self.hello else len(once)
+            if len(once) <= capacity:
+                with self._wake:
+                    self.chain = None
+                self._guard(lambda: link.upload_table(once, TableKind.ONCE), "play_once")
+            else:  # longer than a table: chunk after chunk (the bridge refuses it without CAP_CHAIN)
+                with self._wake:
+                    self.chain = ChainFeed(once, capacity)
+                self._feed_chain()
         if mode == "stream" and "duty" in changed:
             self._guard(lambda: link.duty(duty), "duty")
         if "save" in changed:
@@ -410,7 +479,10 @@ class PumpSession:
             "link": self.link_counters(),
             "armed_table_crc": self.armed_crc,
             "armed_table_samples": len(self.desired.table),
+            "chain_underruns": self.chain_underruns,
         }
+        if self.chain is not None:
+            out["play_once"] = self.chain.as_dict()
         if hello:
             out["firmware"] = {
                 "version": f"{hello.fw_major}.{hello.fw_minor}",
