@@ -134,7 +134,7 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
 
 
 def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> IdentificationResult:
-    """Publish the programme on `play_once_table` and collect `flow` and `duty_applied`."""
+    """Publish the programme on `play_once_table`, collect `flow`, line the programme up with it."""
     t, duty, flow = collect_from_graph(config, args.rate_hz, args.namespace or "", args.timeout_s,
                                        ProgressPrinter(args.quiet, "lab"))
     return fit_from_data(t, duty, flow, config, Actuator(), sensor=known_sensor(args))
@@ -143,7 +143,13 @@ def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> Identi
 def collect_from_graph(
     config: IdentificationConfig, rate_hz: float, namespace: str, timeout_s: float, progress: ProgressPrinter,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Play the programme once through a running graph; returns (t s, duty, flow l/min) per sample."""
+    """Play the programme once through a running graph; returns (t s, duty, flow l/min) per sample.
+
+    The duty of each flow sample is the known programme lined up with the measured flow by
+    cross-correlation (`aligned_duty`), on the flow's own clock: on a rig the flow carries the
+    DAQ's clock and `duty_applied` the firmware's (one value per 0.1 s status poll, another
+    origin, up to 0.5 % rate apart), so `duty_applied` only tells how far the playback got.
+    """
     import rclpy
     from rclpy.node import Node
     from std_msgs.msg import Float64MultiArray
@@ -206,13 +212,7 @@ def collect_from_graph(
     flow = np.concatenate([b[1] for b in flow_blocks]) * ri.LPM_PER_M3S
     order = np.argsort(flow_t, kind="stable")
     flow_t, flow = flow_t[order], flow[order]
-    if duty_blocks:
-        duty_t = np.concatenate([b[0] for b in duty_blocks])
-        duty_values = np.concatenate([b[1] for b in duty_blocks])
-        duty = held_values_at(flow_t, duty_t, duty_values)
-    else:
-        duty = aligned_duty(table, flow_t, flow)
-    return trim_to_programme(flow_t, duty, flow)
+    return trim_to_programme(flow_t, aligned_duty(table, flow_t, flow), flow)
 
 
 class PlaybackWatch:
@@ -260,11 +260,13 @@ class PlaybackWatch:
 
 
 def aligned_duty(table: np.ndarray, flow_t: np.ndarray, flow: np.ndarray) -> np.ndarray:
-    """Duty per flow sample for a rig that does not report it: the table lined up with the flow."""
+    """Duty per flow sample: the played table lined up with the flow (its start found by
+    cross-correlating the flow's rate of change with the one config/model.yaml predicts)."""
     rate = float(1.0 / np.median(np.diff(flow_t)))
     duty, correlation = duty_from_table(table, rate, flow, PumpModel.load(config_file("model.yaml")))
-    print(f"identify: no `duty_applied`: the programme was lined up with the flow "
-          f"(correlation {correlation:.2f})", file=sys.stderr)
+    start = int(np.flatnonzero(duty)[0]) if np.any(duty) else 0
+    print(f"identify: the programme was lined up with the flow: it starts at flow sample {start} "
+          f"(t = {flow_t[start]:.3f} s on the flow's clock, correlation {correlation:.2f})", file=sys.stderr)
     return duty
 
 

@@ -1,0 +1,118 @@
+"""`identify` in graph mode through the real firmware: the twin's rig nodes (arduino_bridge on
+the ELF's pty in simavr, flow_sensor reading the twin's DAQ on its own clock) and the identify
+command as its own process.
+
+The programme (a short one: 4 staircase levels held 5 s, one step amplitude, 3 s of PRBS;
+27 s, 27 firmware tables) goes out as one `play_once_table`; the bridge feeds it to the
+firmware as a chained play-once; identify lines it up with the measured flow (cross-correlation,
+DAQ clock). The model must match the core's identify_rig on the same plant, noise and programme
+within bench/identification.py's tolerances. Timing is the firmware's simulated clock.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import yaml
+from twin_helpers import twin_domain
+
+pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
+
+SEED = 5
+GOALS_PERCENT = {"dc_gain": 2.0, "slow_pole_rad_s": 3.0, "resonance_hz": 1.0, "damping": 15.0}
+"""bench/identification.py's tolerances (the same numbers, its GOALS_PERCENT)."""
+STEADY_TOLERANCE_LPM = 0.0075
+"""0.5 % of 1.5 l/min: bench/identification.py's steady-state map goal."""
+
+
+def short_programme(path) -> None:
+    """config/identification.yaml with fewer levels, one step amplitude and a shorter PRBS."""
+    from pulsatile_pump.core.paths import config_file
+
+    data = yaml.safe_load(config_file("identification.yaml").read_text())
+    ident = data["/**"]["ros__parameters"]["identification"]
+    ident["staircase"].update(levels_duty=[0.1, 0.3, 0.5, 0.8], weights=[0.5, 5.0, 1.0, 1.0], table_hold_s=5.0)
+    ident["steps"].update(amplitudes_duty=[0.08], hold_s=1.0, prbs_s=3.0)
+    path.write_text(yaml.safe_dump(data))
+
+
+@pytest.fixture(scope="module")
+def through_twin(firmware_built, tmp_path_factory):
+    from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
+    from pulsatile_pump.twin.config import TwinConfig
+
+    class RigNodes(Graph):
+        """Only the rig's nodes: nothing else publishes a table while identify plays its programme."""
+
+        def node_names(self) -> list[str]:
+            return ["arduino_bridge", "flow_sensor"]
+
+    work = tmp_path_factory.mktemp("identify_twin")
+    config = work / "identification.yaml"
+    short_programme(config)
+    with twin_domain(66):
+        graph = RigNodes(GraphOptions(sim=False, twin=True, record=False, log_dir=str(work / "logs"),
+                                      twin_args=["--seed", str(SEED)]))
+        monitor = GraphMonitor(node_name="identify_twin_monitor")
+        began = time.monotonic()
+        try:
+            graph.start()
+            deadline = time.monotonic() + 60.0
+            while not monitor.status.get("arduino_bridge", {}).get("connected"):
+                assert time.monotonic() < deadline and not graph.failed(), graph.log("arduino_bridge")[-2000:]
+                time.sleep(0.1)
+            run = subprocess.run(
+                [sys.executable, "-m", "pulsatile_pump.cli.identify", "--config", str(config),
+                 "--output", str(work / "model.yaml"), "--folder", str(work / "run"), "--no-figures",
+                 "--timeout-s", "60", "--sensor-from", str(TwinConfig.load().rig_path)],
+                capture_output=True, text=True, timeout=600,
+            )
+            bridge = dict(monitor.status.get("arduino_bridge", {}))
+        finally:
+            monitor.close()
+            graph.stop()
+        wall_s = time.monotonic() - began
+    assert run.returncode == 0, run.stdout + run.stderr + graph.log("arduino_bridge")[-3000:]
+    report = json.loads((work / "run" / "report.json").read_text())
+    return report, run, bridge, config, wall_s
+
+
+def test_the_bridge_fed_the_programme_as_a_chain_without_underrun(through_twin):
+    _, _, bridge, _, _ = through_twin
+    chain = bridge.get("play_once", {})
+    assert chain.get("state") == "done", bridge
+    assert chain["chunks"] >= 24 and chain["started"] == chain["committed"] == chain["chunks"]
+    assert bridge.get("chain_underruns") == 0
+
+
+def test_identify_lines_the_programme_up_with_the_flow(through_twin):
+    _, run, _, _, _ = through_twin
+    assert "the programme was lined up with the flow" in run.stderr
+    correlation = float(run.stderr.split("correlation ")[1].split(")")[0])
+    assert correlation > 0.8
+
+
+def test_model_through_the_firmware_matches_identify_rig(through_twin):
+    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
+    from pulsatile_pump.core.model import PumpModel
+    from pulsatile_pump.twin.config import TwinConfig
+
+    report, run, _, config, _ = through_twin
+    twin = TwinConfig.load()
+    rig = twin.rig()
+    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
+    core = identify_rig(rig, IdentificationConfig.load(config), sensor=rig.config.sensor)
+    through = report["parameters"]
+    for name, goal in GOALS_PERCENT.items():
+        reference = core.dynamics.parameters[name]
+        assert abs(100.0 * (through[name] - reference) / reference) <= goal, (name, through[name], reference)
+    assert report["order_selection"]["verdict"].startswith(core.dynamics.structure.label)
+    model = PumpModel.load(run.stdout.split("written:")[1].split()[0])
+    duty = np.array([0.2, 0.4, 0.6, 0.8])
+    assert np.max(np.abs(model.steady_flow(duty) - core.model.steady_flow(duty))) <= STEADY_TOLERANCE_LPM
