@@ -52,7 +52,7 @@ def test_chain_plays_seamlessly_with_one_sync_pulse(harness, link) -> None:
     assert st.mode == Mode.ONCE and st.flags & STATUS_CHAIN_OPEN and st.flags & STATUS_NEXT_PENDING
     refused = begin_refused(link, TableKind.CHAIN_LAST, len(pieces[2]))
     assert (refused.nack.reason, refused.nack.detail) == (NackReason.BUSY, 3)  # flow control: wait
-    assert begin_refused(link, TableKind.ONCE, 10).nack.reason == NackReason.BUSY  # no new programme meanwhile
+    assert begin_refused(link, TableKind.ONCE, 10).nack.reason == NackReason.BUSY  # no new programme
     nxt = wait_event(link.frames, EventCode.CHAIN_NEXT, timeout_s=30)
     assert (nxt.arg, nxt.arg2) == (table_crc(pieces[1]), 2)
     link.upload_table(pieces[2], TableKind.CHAIN_LAST)

@@ -19,6 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import simharness
 import yaml
 from twin_helpers import twin_domain
 
@@ -37,7 +38,8 @@ def short_programme(path) -> None:
 
     data = yaml.safe_load(config_file("identification.yaml").read_text())
     ident = data["/**"]["ros__parameters"]["identification"]
-    ident["staircase"].update(levels_duty=[0.1, 0.3, 0.5, 0.8], weights=[0.5, 5.0, 1.0, 1.0], table_hold_s=5.0)
+    ident["staircase"].update(levels_duty=[0.1, 0.3, 0.5, 0.8], weights=[0.5, 5.0, 1.0, 1.0],
+                              table_hold_s=5.0)
     ident["steps"].update(amplitudes_duty=[0.08], hold_s=1.0, prbs_s=3.0)
     path.write_text(yaml.safe_dump(data))
 
@@ -80,7 +82,8 @@ def through_twin(firmware_built, tmp_path_factory):
         wall_s = time.monotonic() - began
     assert run.returncode == 0, run.stdout + run.stderr + graph.log("arduino_bridge")[-3000:]
     report = json.loads((work / "run" / "report.json").read_text())
-    return report, run, bridge, config, wall_s
+    print(f"identify through the twin: {wall_s:.0f} s wall")
+    return report, run, bridge, config, work / "logs" / "twin"
 
 
 def test_the_bridge_fed_the_programme_as_a_chain_without_underrun(through_twin):
@@ -91,11 +94,20 @@ def test_the_bridge_fed_the_programme_as_a_chain_without_underrun(through_twin):
     assert bridge.get("chain_underruns") == 0
 
 
-def test_identify_lines_the_programme_up_with_the_flow(through_twin):
-    _, run, _, _, _ = through_twin
-    assert "the programme was lined up with the flow" in run.stderr
-    correlation = float(run.stderr.split("correlation ")[1].split(")")[0])
-    assert correlation > 0.8
+def test_identify_lines_the_programme_up_at_the_sync_edge(through_twin):
+    """The start identify found (on the DAQ clock) is the first DAQ sample after the firmware's
+    sync edge at the programme's first sample (the twin's truth)."""
+    from pulsatile_pump.twin.server import read_truth
+
+    _, run, _, _, twin_dir = through_twin
+    line = next(x for x in run.stderr.splitlines() if "lined up with the flow" in x)
+    assert "at a sync mark" in line, line
+    start_s = float(line.split("(t = ")[1].split(" s")[0])
+    edges = simharness.parse_log(twin_dir / "harness-1.log").rising("SYNC")
+    truth = read_truth(twin_dir / "truth.f64")
+    first_after = truth["daq_index"][np.searchsorted(truth["firmware_t_s"], edges[-1])]
+    assert round(start_s * 1000.0) == first_after, (line, edges)
+    assert abs(float(line.split("clock ")[1].split(" ppm")[0])) < 200  # the twin's DAQ: 2 ppm wander
 
 
 def test_model_through_the_firmware_matches_identify_rig(through_twin):

@@ -34,7 +34,7 @@ from ..core.identification import (
     identify_rig,
     programme_table,
 )
-from ..core.identification.alignment import duty_from_table
+from ..core.identification.alignment import line_up
 from ..core.identification.figures import write_figures
 from ..core.identification.programme import trim_idle
 from ..core.model import Actuator, PumpModel
@@ -166,6 +166,9 @@ def collect_from_graph(
                              ri.STREAM_QOS)
     node.create_subscription(Float64MultiArray, ri.DUTY_APPLIED,
                              lambda m: duty_blocks.append(ri.unpack_samples(m)), ri.STREAM_QOS)
+    marks_s: list[float] = []  # period starts on the flow's clock: the firmware's sync pulse
+    node.create_subscription(Float64MultiArray, ri.PERIOD_START,
+                             lambda m: marks_s.append(ri.unpack_period_start(m)[1]), ri.EVENT_QOS)
     publisher = node.create_publisher(Float64MultiArray, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
     try:
         deadline = time.monotonic() + timeout_s
@@ -176,6 +179,7 @@ def collect_from_graph(
                     f"no pump on `{node.resolve_topic_name(ri.PLAY_ONCE_TABLE)}` within {timeout_s} s: "
                     f"start sim_pump or arduino_bridge (same ROS_DOMAIN_ID, namespace {namespace!r})"
                 )
+        wait_for_flow_before(node, flow_blocks)
         publisher.publish(ri.pack_vector(table))
         watch = PlaybackWatch(table.size, rate_hz)
         step = -1
@@ -212,7 +216,28 @@ def collect_from_graph(
     flow = np.concatenate([b[1] for b in flow_blocks]) * ri.LPM_PER_M3S
     order = np.argsort(flow_t, kind="stable")
     flow_t, flow = flow_t[order], flow[order]
-    return trim_to_programme(flow_t, aligned_duty(table, flow_t, flow), flow)
+    marks = np.searchsorted(flow_t, np.asarray(marks_s) - 1e-9)  # first flow sample at or after each
+    return trim_to_programme(flow_t, aligned_duty(table, flow_t, flow, marks[marks < flow_t.size]), flow)
+
+
+FLOW_BEFORE_PROGRAMME_S = 1.0
+"""Flow recorded before the programme goes out: the cross-correlation needs the programme's start
+inside the recording (a rig's flow arrives all the time, so a late subscription loses its start)."""
+FLOW_WAIT_S = 3.0
+"""How long to wait for that flow: a lockstep simulated pump stands still (publishes nothing)
+until it has something to play, and loses no sample when it starts."""
+
+
+def wait_for_flow_before(node, flow_blocks: list) -> None:
+    """Spin until FLOW_BEFORE_PROGRAMME_S of flow arrived, or none came within FLOW_WAIT_S."""
+    import rclpy
+
+    deadline = time.monotonic() + FLOW_WAIT_S
+    while not (flow_blocks and flow_blocks[-1][0][-1] - flow_blocks[0][0][0] >= FLOW_BEFORE_PROGRAMME_S):
+        late = time.monotonic() - deadline
+        if late > 0 and (not flow_blocks or late > 10 * FLOW_BEFORE_PROGRAMME_S):
+            return  # an idle lockstep pump (no flow yet), or a rig slower than 1/10 of real time
+        rclpy.spin_once(node, timeout_sec=0.05)
 
 
 class PlaybackWatch:
@@ -259,15 +284,21 @@ class PlaybackWatch:
         return played >= self.table_samples + margin  # lockstep pumps stop the clock at the end
 
 
-def aligned_duty(table: np.ndarray, flow_t: np.ndarray, flow: np.ndarray) -> np.ndarray:
-    """Duty per flow sample: the played table lined up with the flow (its start found by
-    cross-correlating the flow's rate of change with the one config/model.yaml predicts)."""
+def aligned_duty(
+    table: np.ndarray, flow_t: np.ndarray, flow: np.ndarray, marks: np.ndarray | tuple = ()
+) -> np.ndarray:
+    """Duty per flow sample: the played table lined up with the flow (core.identification.alignment:
+    cross-correlation with the flow config/model.yaml predicts gives the start and the pump's clock
+    rate; a sync mark, a `period_start` at the programme's first sample, fixes the start)."""
     rate = float(1.0 / np.median(np.diff(flow_t)))
-    duty, correlation = duty_from_table(table, rate, flow, PumpModel.load(config_file("model.yaml")))
-    start = int(np.flatnonzero(duty)[0]) if np.any(duty) else 0
-    print(f"identify: the programme was lined up with the flow: it starts at flow sample {start} "
-          f"(t = {flow_t[start]:.3f} s on the flow's clock, correlation {correlation:.2f})", file=sys.stderr)
-    return duty
+    aligned = line_up(table, rate, flow, PumpModel.load(config_file("model.yaml")), marks)
+    start = int(np.ceil(aligned.start))
+    how = "at a sync mark" if start in set(np.asarray(marks).tolist()) else "by cross-correlation"
+    print(f"identify: the programme was lined up with the flow: it starts {how} at flow sample {start} "
+          f"(t = {flow_t[start]:.4f} s on the flow's clock), the pump's clock "
+          f"{-aligned.clock_error_ppm:+.0f} ppm against the flow's (correlation {aligned.correlation:.2f})",
+          file=sys.stderr)
+    return aligned.duty
 
 
 def read_flow_and_table(path: str | Path, namespace: str | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -370,7 +370,8 @@ def play_once_progress(chain: dict | None) -> dict[str, object]:
         return {}
     return {
         "play_once_state": chain["state"],
-        "play_once_chunks": f"{chain['started']} started, {chain['committed']} committed of {chain['chunks']}",
+        "play_once_chunks": f"{chain['started']} started, {chain['committed']} committed "
+                            f"of {chain['chunks']}",
     }
 
 

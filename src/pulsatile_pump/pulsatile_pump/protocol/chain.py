@@ -1,14 +1,16 @@
 """A play-once programme longer than the firmware's table, fed as a chain of chunks (ROS-free).
 
 The firmware (1.1, capability CAP_CHAIN) plays a chained play-once from its two table buffers:
-the chunk playing promised a follower (TABLE_BEGIN kind CHAIN), the host uploads and commits
-the follower into the other buffer, and the firmware switches to it at the sample after the
-playing chunk's last one, without a period boundary or sync pulse (the programme's first sample
-has the one sync pulse of a play-once). Kinds: CHAIN_FIRST, then CHAIN_MORE, the last CHAIN_LAST;
-a follower after the chain ended is refused (NACK CHAIN_OVER), never started on its own. Flow control is the firmware's state: a follower may be uploaded only once the
-chunk before it has started (EVENT CHAIN_NEXT, whose arg2 counts the chunks started, or a
-STATUS with CHAIN_OPEN set and NEXT_PENDING clear). A chunk that ends with no follower armed is
-an underrun: the firmware stops (duty 0) and says EVENT CHAIN_UNDERRUN; the feed ends there.
+the chunk playing promised a follower, the host uploads and commits the follower into the
+other buffer, and the firmware switches to it at the sample after the playing chunk's last
+one, without a period boundary or sync pulse (the programme's first sample has the one sync
+pulse of a play-once). Kinds: CHAIN_FIRST, then CHAIN_MORE, the last CHAIN_LAST; a follower
+after the chain ended is refused (NACK CHAIN_OVER), never started on its own.
+
+Flow control is the firmware's state: a follower may be uploaded only once the chunk before it
+has started (EVENT CHAIN_NEXT, whose arg2 counts the chunks started, or a STATUS with
+CHAIN_OPEN set and NEXT_PENDING clear). A chunk that ends with no follower armed is an
+underrun: the firmware stops (duty 0) and says EVENT CHAIN_UNDERRUN; the feed ends there.
 """
 
 from __future__ import annotations

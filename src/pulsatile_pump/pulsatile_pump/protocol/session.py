@@ -248,8 +248,8 @@ class PumpSession:
                 self.chain_underruns += 1
             self._wake.notify_all()
         if event.code == EventCode.CHAIN_UNDERRUN:
-            self._diag("chain_underrun", f"play-once chunk {event.arg} of {chain.chunks} ended before the next "
-                       f"was committed: the firmware stopped (duty 0)")
+            self._diag("chain_underrun", f"play-once chunk {event.arg} of {chain.chunks} ended before "
+                       f"the next was committed: the firmware stopped (duty 0)")
 
     def _on_lost(self, exc: Exception) -> None:
         with self._wake:

@@ -1,12 +1,18 @@
-"""Where the programme starts in a flow recording that has no `duty_applied` (a rig that does
-not report the duty it applied): the played table is lined up with the measured flow.
+"""Where the programme lies in a flow recording: the played table lined up with the measured
+flow, on the flow's clock (a rig's DAQ), not on the pump's (the firmware's, up to 0.5 % off).
 
 The flow a model predicts for the table (the default model is good enough: the staircase's
-shape dominates) is cross-correlated with the measured flow; the best lag is the start. The
-match must be close (correlation >= 0.95), else the recording is refused.
+shape dominates) is cross-correlated with the measured flow; the best lag is the start, and
+the lags of the programme's first and last thirds give the pump's clock rate against the flow's.
+A sync mark (the firmware's pulse at the programme's first sample, seen on the flow's clock)
+near that start replaces it: it is exact to a sample. The match must be close
+(correlation >= MIN_CORRELATION), else the recording is refused.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
@@ -27,10 +33,72 @@ def predicted_flow(model: PumpModel, duty: np.ndarray, rate_hz: float) -> np.nda
     return model.nonlinearity.physical_flow(x)
 
 
-def duty_from_table(
-    table: np.ndarray, rate_hz: float, flow_lpm: np.ndarray, model: PumpModel,
-) -> tuple[np.ndarray, float]:
-    """(duty in force at each flow sample: the table from its detected start, 0 elsewhere; correlation)."""
+MAX_CLOCK_ERROR = 0.006
+"""Largest rate difference between the pump's clock and the flow's looked for: the Mega's
+ceramic resonator is within +-0.5 %, a crystal within tens of ppm (docs/twin.md)."""
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The programme on the flow's samples: table sample j plays from flow sample
+    start + j * samples_per_table_sample (the pump's clock against the flow's, a straight line)."""
+
+    duty: np.ndarray
+    start: float
+    samples_per_table_sample: float
+    correlation: float
+
+    @property
+    def clock_error_ppm(self) -> float:
+        """The pump's clock against the flow's: > 0 when the pump runs slow (a table sample lasts
+        more than one flow sample)."""
+        return 1e6 * (self.samples_per_table_sample - 1.0)
+
+
+MAX_ITERATIONS = 6
+"""Stretch-and-correlate rounds: each window's lag is biased by the drift inside it, which each
+round shrinks (about tenfold), so two or three rounds reach half a sample at 0.5 %."""
+
+
+def _stretched(values: np.ndarray, rate: float) -> np.ndarray:
+    """values (one per table sample) on flow samples, rate flow samples per table sample."""
+    k = np.arange(int(np.floor((values.size - 1) * rate)) + 1)
+    return np.interp(k / rate, np.arange(values.size), values)
+
+
+def _best_lag(measured: np.ndarray, template: np.ndarray, lo: int, hi: int) -> tuple[int, float]:
+    """(lag in lo..hi with the largest correlation coefficient of measured[lag:] with template, it)."""
+    lo, hi = max(lo, 0), min(hi, measured.size - template.size)
+    if hi < lo:
+        raise IdentificationError("the flow recording ends inside the programme: it was cut short")
+    window = measured[lo:hi + template.size]
+    scores = signal.correlate(window, template, mode="valid", method="fft")
+    cumulative = np.concatenate([[0.0], np.cumsum(window**2)])
+    energy = cumulative[template.size:] - cumulative[:-template.size]
+    coefficient = scores / np.sqrt(np.maximum(energy, 1e-300) * np.sum(template**2))
+    best = int(np.argmax(coefficient))
+    return lo + best, float(coefficient[best])
+
+
+MARK_WITHIN_S = 0.05
+"""A sync mark this close to the correlation's start is the programme's start (the correlation
+is good to a few ms; marks of other periods are a period away)."""
+
+
+def line_up(
+    table: np.ndarray, rate_hz: float, flow_lpm: np.ndarray, model: PumpModel, marks: Sequence[int] = (),
+) -> Alignment:
+    """Where the programme lies in the flow, with the pump's clock rate against the flow's.
+
+    Model: table sample j plays from flow sample s + j * r (r = 1 when the clocks agree,
+    1 +- 0.005 for a Mega's resonator against a DAQ's crystal). The rate of change of the flow
+    the model predicts is cross-correlated with the measured one's: the whole programme gives
+    a first start; its first and its last third, each searched within MAX_CLOCK_ERROR of where
+    that start puts it, give two points of the straight line (s, r); the template is stretched
+    by r and the search repeated until r changes by less than half a sample over the programme
+    (the drift inside a window biases its lag). A sync mark (flow sample
+    index of the first sample after a sync edge) within MARK_WITHIN_S of s replaces s.
+    """
     flow = np.asarray(flow_lpm, dtype=float)
     table = np.asarray(table, dtype=float)
     if flow.size < table.size:
@@ -42,17 +110,48 @@ def duty_from_table(
     sos = signal.butter(2, min(20.0, 0.4 * rate_hz), fs=rate_hz, output="sos")
     measured = np.diff(signal.sosfiltfilt(sos, flow))
     template = np.diff(signal.sosfiltfilt(sos, predicted_flow(model, table, rate_hz)))
-    scores = signal.correlate(measured, template, mode="valid", method="fft")
-    # normalised by the measured energy under each window: a correlation coefficient
-    cumulative = np.concatenate([[0.0], np.cumsum(measured**2)])
-    window_energy = cumulative[template.size:] - cumulative[:-template.size]
-    coefficient = scores / np.sqrt(np.maximum(window_energy, 1e-300) * np.sum(template**2))
-    start = int(np.argmax(coefficient))
-    if coefficient[start] < MIN_CORRELATION:
+    rate = 1.0
+    for _ in range(MAX_ITERATIONS):
+        stretched = _stretched(template, rate)
+        start, correlation = _best_lag(measured, stretched, 0, measured.size)
+        if correlation < MIN_CORRELATION:
+            raise IdentificationError(
+                f"cannot find the identification programme in the flow (best correlation "
+                f"{correlation:.2f} < {MIN_CORRELATION}): is this a recording of it?"
+            )
+        third = stretched.size // 3
+        reach = int(np.ceil(MAX_CLOCK_ERROR * stretched.size)) + 2
+        # each third's lag holds at its energy centroid (its edges), not at its first sample
+        points = []
+        for a in (0, stretched.size - third):
+            piece = stretched[a:a + third]
+            centre = float(np.sum(np.arange(third) * piece**2) / max(np.sum(piece**2), 1e-300))
+            lag = _best_lag(measured, piece, start + a - reach, start + a + reach)[0]
+            points.append((a + centre, lag + centre))  # (stretched template sample, flow sample)
+        (x0, y0), (x1, y1) = points
+        residual = (y1 - y0) / (x1 - x0)
+        rate *= residual
+        offset = y0 - x0 * residual  # flow sample of the programme's first sample
+        if abs(residual - 1.0) * stretched.size < 0.5:  # the last third within half a sample
+            break
+    if abs(rate - 1.0) > MAX_CLOCK_ERROR:
         raise IdentificationError(
-            f"cannot find the identification programme in the flow (best correlation "
-            f"{coefficient[start]:.2f} < {MIN_CORRELATION}): is this a recording of it?"
+            f"the programme in the flow runs {1e6 * (rate - 1.0):+.0f} ppm against the flow's clock, "
+            f"beyond the +-{1e6 * MAX_CLOCK_ERROR:.0f} ppm a Mega's resonator may be off"
         )
+    near = [m for m in marks if abs(m - offset) <= MARK_WITHIN_S * rate_hz]
+    if near:
+        offset = float(min(near, key=lambda m: abs(m - offset)))
+    index = np.floor((np.arange(flow.size) - offset) / rate + 1e-9).astype(int)
+    inside = (index >= 0) & (index < table.size)
     duty = np.zeros(flow.size)
-    duty[start:start + table.size] = table
-    return duty, float(coefficient[start])
+    duty[inside] = table[index[inside]]
+    return Alignment(duty, float(offset), float(rate), correlation)
+
+
+def duty_from_table(
+    table: np.ndarray, rate_hz: float, flow_lpm: np.ndarray, model: PumpModel,
+) -> tuple[np.ndarray, float]:
+    """(duty in force at each flow sample: the table from its detected start, 0 elsewhere; correlation)."""
+    aligned = line_up(table, rate_hz, flow_lpm, model)
+    return aligned.duty, aligned.correlation
