@@ -11,10 +11,6 @@ within bench/identification.py's tolerances. Timing is the firmware's simulated 
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -46,48 +42,19 @@ def short_programme(path) -> None:
 
 @pytest.fixture(scope="module")
 def through_twin(firmware_built, tmp_path_factory):
-    from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
-    from pulsatile_pump.twin.config import TwinConfig
-
-    class RigNodes(Graph):
-        """Only the rig's nodes: nothing else publishes a table while identify plays its programme."""
-
-        def node_names(self) -> list[str]:
-            return ["arduino_bridge", "flow_sensor"]
+    from pulsatile_pump.twin.identification import identify_through_twin
 
     work = tmp_path_factory.mktemp("identify_twin")
     config = work / "identification.yaml"
     short_programme(config)
     with twin_domain(66):
-        graph = RigNodes(GraphOptions(sim=False, twin=True, record=False, log_dir=str(work / "logs"),
-                                      twin_args=["--seed", str(SEED)]))
-        monitor = GraphMonitor(node_name="identify_twin_monitor")
-        began = time.monotonic()
-        try:
-            graph.start()
-            deadline = time.monotonic() + 60.0
-            while not monitor.status.get("arduino_bridge", {}).get("connected"):
-                assert time.monotonic() < deadline and not graph.failed(), graph.log("arduino_bridge")[-2000:]
-                time.sleep(0.1)
-            run = subprocess.run(
-                [sys.executable, "-m", "pulsatile_pump.cli.identify", "--config", str(config),
-                 "--output", str(work / "model.yaml"), "--folder", str(work / "run"), "--no-figures",
-                 "--timeout-s", "60", "--sensor-from", str(TwinConfig.load().rig_path)],
-                capture_output=True, text=True, timeout=600,
-            )
-            bridge = dict(monitor.status.get("arduino_bridge", {}))
-        finally:
-            monitor.close()
-            graph.stop()
-        wall_s = time.monotonic() - began
-    assert run.returncode == 0, run.stdout + run.stderr + graph.log("arduino_bridge")[-3000:]
-    report = json.loads((work / "run" / "report.json").read_text())
-    print(f"identify through the twin: {wall_s:.0f} s wall")
-    return report, run, bridge, config, work / "logs" / "twin"
+        run = identify_through_twin(work, config, ["--seed", str(SEED)])
+    print(f"identify through the twin: {run.wall_s:.0f} s wall")
+    return run, config
 
 
 def test_the_bridge_fed_the_programme_as_a_chain_without_underrun(through_twin):
-    _, _, bridge, _, _ = through_twin
+    bridge = through_twin[0].bridge_status
     chain = bridge.get("play_once", {})
     assert chain.get("state") == "done", bridge
     assert chain["chunks"] >= 24 and chain["started"] == chain["committed"] == chain["chunks"]
@@ -99,7 +66,8 @@ def test_identify_lines_the_programme_up_at_the_sync_edge(through_twin):
     sync edge at the programme's first sample (the twin's truth)."""
     from pulsatile_pump.twin.server import read_truth
 
-    _, run, _, _, twin_dir = through_twin
+    run = through_twin[0]
+    twin_dir = run.twin_dir
     line = next(x for x in run.stderr.splitlines() if "lined up with the flow" in x)
     assert "at a sync mark" in line, line
     start_s = float(line.split("(t = ")[1].split(" s")[0])
@@ -115,7 +83,8 @@ def test_model_through_the_firmware_matches_identify_rig(through_twin):
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.twin.config import TwinConfig
 
-    report, run, _, config, _ = through_twin
+    run, config = through_twin
+    report = run.report
     twin = TwinConfig.load()
     rig = twin.rig()
     rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
@@ -125,6 +94,6 @@ def test_model_through_the_firmware_matches_identify_rig(through_twin):
         reference = core.dynamics.parameters[name]
         assert abs(100.0 * (through[name] - reference) / reference) <= goal, (name, through[name], reference)
     assert report["order_selection"]["verdict"].startswith(core.dynamics.structure.label)
-    model = PumpModel.load(run.stdout.split("written:")[1].split()[0])
+    model = PumpModel.load(run.model_file)
     duty = np.array([0.2, 0.4, 0.6, 0.8])
     assert np.max(np.abs(model.steady_flow(duty) - core.model.steady_flow(duty))) <= STEADY_TOLERANCE_LPM
