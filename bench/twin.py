@@ -10,10 +10,15 @@ of the measured flow and of the true flow (before the sensor, on the firmware's 
 from period 5, beside the run without skew and the core runner (run_closed_loop, the same
 plant and noise, update delay 1). Also the other wiring (periods from the bridge's
 firmware-clock events, sync input unused): how far its cuts are off. And how fast the twin
-ran against real time. Writes bench/results/twin.json.
+ran against real time. And `identify` in graph mode through the firmware (chained play-once,
+the programme lined up with the DAQ's flow) against the core's identify_rig, with the firmware's
+clock at 0 and +0.5 %. Writes bench/results/twin.json.
 
     ROS_DOMAIN_ID=160 python bench/twin.py [--periods 600] [--cases 0,-5000,-50,50,5000]
-        [--other-wiring-periods 8] [--no-identify] [--results twin.json]
+        [--other-wiring-periods 8] [--no-identify] [--identify-cases 0,5000] [--results twin.json]
+
+`identify` alone (bench/results/twin_identify.json):
+    python bench/twin.py --periods 6 --cases "" --other-wiring-periods 0 --results twin_identify.json
 """
 
 from __future__ import annotations
@@ -43,8 +48,6 @@ from pulsatile_pump.twin.config import TwinConfig  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
 FROM_PERIOD = 5
-HOLD_MARGIN_S = 0.1
-"""A streamed segment is held this much longer than the programme's hold (the command's way)."""
 
 
 def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: str = "") -> dict:
@@ -93,72 +96,43 @@ def analyse_run(work: Path, ppm: float, label: str = "") -> dict:
     }
 
 
-def identification_through_twin(seed: int) -> dict:
-    """The identification programme through the firmware, beside identify_rig on the same plant.
+def identification_through_twin(seed: int, ppm: float = 0.0) -> dict:
+    """`identify` (graph mode) through the firmware, beside identify_rig on the same plant.
 
-    The programme (config/identification.yaml) does not fit the firmware's 1024-sample table as
-    one play-once (docs/twin.md), so its segments go out as `duty_command`s (streaming), each at
-    its start on the firmware's clock; the fit (fit_from_data, as `identify` does) takes the
-    flow the DAQ measured and the duty the SSR pin really had at each DAQ sample (the twin's
-    truth: through the rig's wiring the bridge's duty_applied is on the other clock).
+    The rig's nodes against the twin (twin.identification): identify publishes the programme
+    (config/identification.yaml, 58 s) on `play_once_table`, arduino_bridge feeds it to the
+    firmware as a chained play-once, flow_sensor reads the DAQ, identify lines the programme up
+    with the flow (sync mark, clock rate by cross-correlation) and fits. The firmware's clock is
+    `ppm` off the DAQ's.
     """
-    from pulsatile_pump.cli import run_graph
-    from pulsatile_pump.core.identification import (
-        IdentificationConfig,
-        fit_from_data,
-        identify_rig,
-        programme_table,
-    )
-    from pulsatile_pump.core.identification.programme import trim_idle
-    from pulsatile_pump.core.model import Actuator
-    from pulsatile_pump.twin.control import TwinControl
-    from pulsatile_pump.twin.server import read_truth
-    from std_msgs.msg import Float64
+    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
+    from pulsatile_pump.core.model import PumpModel
+    from pulsatile_pump.twin.identification import identify_through_twin
 
-    from pulsatile_pump import ros_interface as ri
-
-    config = IdentificationConfig.load(config_file("identification.yaml"))
-    _, segments = programme_table(config, 1000.0)
-    work = Path(tempfile.mkdtemp(prefix="twin_identify_"))
-    options = GraphOptions(sim=False, twin=True, controller="paper", periods=0, bag_path=str(work / "bag"),
-                           log_dir=str(work / "logs"), twin_args=["--seed", str(seed)])
-    graph = run_graph.Graph(options)
-    monitor = run_graph.GraphMonitor(node_name="twin_identify")
-    command = monitor.node.create_publisher(Float64, ri.DUTY_COMMAND, ri.COMMAND_QOS)
-    try:
-        graph.start(lambda: monitor.wait_for_publishers(("period_metrics",), 60.0))
-        monitor.wait_for_periods(2, 120.0)  # the bridge plays, the DAQ reads
-        control = TwinControl(graph.twin_dir / "daq.sock")
-        command.publish(Float64(data=0.0))  # streaming from here: no table, no sync pulses
-        t0 = control.wait_firmware_time(control.status()["firmware_t_s"] + 2.0)["firmware_t_s"]
-        for segment in segments:  # each held its full length from when it went out (host-timed)
-            command.publish(Float64(data=float(segment.duty)))
-            sent = control.status()["firmware_t_s"]
-            control.wait_firmware_time(sent + (segment.stop - segment.start) / 1000.0 + HOLD_MARGIN_S)
-        command.publish(Float64(data=0.0))
-        control.wait_firmware_time(control.status()["firmware_t_s"] + 1.0)
-        control.close()
-    finally:
-        graph.stop()
-        monitor.close()
-    truth = read_truth(graph.twin_dir / "truth.f64")
+    config_path = config_file("identification.yaml")
+    work = Path(tempfile.mkdtemp(prefix=f"twin_identify_{int(ppm)}_"))
+    twin_args = ["--seed", str(seed), "--firmware-clock-error-ppm", str(ppm)]
+    run = identify_through_twin(work, config_path, twin_args)
     twin = TwinConfig.load()
-    flow = twin.daq.scale_lpm_per_volt * truth["volts"] + twin.daq.offset_lpm  # the calibration
-    begin = int(np.searchsorted(truth["firmware_t_s"], t0))
-    t, duty, flow = trim_idle(truth["daq_index"][begin:] / 1000.0, truth["duty"][begin:], flow[begin:])
-    through = fit_from_data(t, duty, flow, config, Actuator())
     rig = twin.rig()
-    core = identify_rig(type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm,
-                                                     seed=seed)), config)
+    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=seed))
+    core = identify_rig(rig, IdentificationConfig.load(config_path), sensor=rig.config.sensor)
+    model = PumpModel.load(run.model_file)
     names = ("dc_gain", "slow_pole_rad_s", "resonance_hz", "damping")
-    a, b = through.dynamics.parameters, core.dynamics.parameters
+    a, b = run.report["parameters"], core.dynamics.parameters
+    line = next((x for x in run.stderr.splitlines() if "lined up with the flow" in x), "")
     return {
-        "structure": [through.dynamics.structure.label, core.dynamics.structure.label],
+        "firmware_clock_error_ppm": ppm,
+        "structure": [run.report["order_selection"]["verdict"].split(":")[0], core.dynamics.structure.label],
         "twin": {k: a[k] for k in names}, "core_identify_rig": {k: b[k] for k in names},
         "difference_percent": {k: 100.0 * (a[k] - b[k]) / b[k] for k in names},
-        "steady_flow_lpm_at_duty": {f"{d:.2f}": [float(through.model.steady_flow(np.array([d]))[0]),
+        "steady_flow_lpm_at_duty": {f"{d:.2f}": [float(model.steady_flow(np.array([d]))[0]),
                                                  float(core.model.steady_flow(np.array([d]))[0])]
                                     for d in (0.2, 0.4, 0.6, 0.8)},
+        "alignment": line.removeprefix("identify: "),
+        "play_once": run.bridge_status.get("play_once"),
+        "chain_underruns": run.bridge_status.get("chain_underruns"),
+        "wall_s": run.wall_s,
         "logs": str(work),
     }
 
@@ -185,13 +159,15 @@ def summarise(periods: int, seed: int, results: str, core_measured: np.ndarray, 
               f"{r['max_start_error_samples']:>9.0f} {r['max_length_error_samples']:>7.0f} "
               f"{r['true_length_samples_median']:>7.1f} {_pct(r['measured_mean_pct_from_5']):>7} "
               f"{_pct(true_pct):>7} {d:>9.3f} {r['speed_x_real_time']:>6.2f}")
-    if identification and "error" in identification:
-        print(f"identification through the firmware failed: {identification['error']}")
-    elif identification:
-        print(f"identification through the firmware vs identify_rig ({identification['structure']}):")
-        for name, diff in identification["difference_percent"].items():
-            print(f"  {name:>16} twin {identification['twin'][name]:10.4f}  core "
-                  f"{identification['core_identify_rig'][name]:10.4f}  {diff:+6.2f} %")
+    for ident in identification or []:
+        if "error" in ident:
+            print(f"identify through the firmware failed: {ident['error']}")
+            continue
+        print(f"identify through the firmware ({ident['firmware_clock_error_ppm']:+g} ppm) vs identify_rig "
+              f"({ident['structure']}; {ident['alignment']}; {ident['wall_s']:.0f} s wall):")
+        for name, diff in ident["difference_percent"].items():
+            print(f"  {name:>16} twin {ident['twin'][name]:10.4f}  core "
+                  f"{ident['core_identify_rig'][name]:10.4f}  {diff:+6.2f} %")
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = {"periods": periods, "seed": seed, "from_period": FROM_PERIOD,
            "core_runner": {"measured_mean_pct_from_5": core_from_5, "true_mean_pct_from_5": core_true_from_5,
@@ -208,7 +184,8 @@ def main() -> int:
     parser.add_argument("--other-wiring-periods", type=int, default=8)
     parser.add_argument("--results", default="twin.json", help="file under bench/results/")
     parser.add_argument("--identify", action=argparse.BooleanOptionalAction, default=True,
-                        help="the identification programme through the firmware")
+                        help="`identify` (graph mode) through the firmware")
+    parser.add_argument("--identify-cases", default="0,5000", help="firmware clock errors for identify, ppm")
     args = parser.parse_args()
     cases = [float(c) for c in args.cases.split(",") if c]
     core_measured, core_true = core_runner_errors(args.periods, args.seed)
@@ -220,12 +197,12 @@ def main() -> int:
         graph_a.write_text(text.replace("sync_channel: Dev1/ai1", 'sync_channel: ""')
                            .replace("publish_period_start: false", "publish_period_start: true"))
         other = twin_run(args.other_wiring_periods, 0.0, args.seed, str(graph_a), "firmware-clock wiring")
-    identification = None
-    if args.identify:
+    identification = []
+    for ppm in [float(c) for c in args.identify_cases.split(",") if c] if args.identify else []:
         try:
-            identification = identification_through_twin(args.seed)
+            identification.append(identification_through_twin(args.seed, ppm))
         except Exception as exc:  # reported, the clock runs above are kept
-            identification = {"error": f"{type(exc).__name__}: {exc}"}
+            identification.append({"error": f"{type(exc).__name__}: {exc}"})
     summarise(args.periods, args.seed, args.results, core_measured, core_true, runs, other, identification)
     return 0
 

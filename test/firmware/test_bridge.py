@@ -41,7 +41,7 @@ def test_bridge_handshake_playback_and_period_events(harness, probe, bridge_fact
     bridge_factory(harness.link)
     probe.spin_until(lambda: _connected(probe), what="bridge connected")
     fw = probe.last()["firmware"]
-    assert fw["version"] == "1.0" and fw["rate_hz"] == 1000 and fw["table_capacity"] == 1024
+    assert fw["version"] == "1.1" and fw["rate_hz"] == 1000 and fw["table_capacity"] == 1024
     n = 250
     table = _table(n)
     probe.pub_offset.publish(Float64(data=0.05))
@@ -171,7 +171,7 @@ def test_bridge_play_once_and_save_standalone(harness, probe, bridge_factory) ->
     log = harness.wait_for(
         lambda lg: any(o.connected for o in lg.outs) and not lg.outs[-1].connected, 20, "play-once done"
     )
-    on = [o for o in log.outs if o.connected]
+    on = [o for o in log.outs if o.connected and o.duty > 0]  # after the last sample: OCR 0, then off
     assert on[-1].duty == pytest.approx(0.6, abs=1e-3)
     assert log.outs[-1].t_s - on[0].t_s == pytest.approx(0.120, abs=2e-3)
     # a periodic table, saved for stand-alone use through the service
