@@ -116,3 +116,31 @@ def test_old_hosts_see_plain_play_once_unchanged(harness, link) -> None:
     refused = begin_refused(link, TableKind.CHAIN_FIRST, 1025)
     assert (refused.nack.reason, refused.nack.detail) == (NackReason.TABLE_TOO_BIG, 1024)
     assert begin_refused(link, 5, 10).nack.reason == NackReason.OUT_OF_RANGE
+
+
+def test_four_quadrant_build_chains_a_reversing_programme(firmware_built, tmp_path) -> None:
+    """fw-4q: a chain whose joint reverses the pump passes through one sample at 0 (the
+    H-bridge rule) and plays every other sample; the direction pin follows the sign."""
+    first = [q15(0.4)] * CHUNK
+    last = [q15(-0.3)] * 400
+    with simharness.SimHarness(tmp_path, elf=simharness.ELF_4Q) as h:
+        lk = SerialLink(str(h.link), on_frame=(frames := []).append)
+        lk.frames = frames
+        lk.open()
+        try:
+            assert lk.handshake(timeout_s=5.0).four_quadrant
+            lk.set_limits(-32767, 32767, 0, 500)  # reverse allowed
+            lk.upload_table(first, TableKind.CHAIN_FIRST)
+            wait_event(frames, EventCode.ONCE_STARTED)
+            lk.upload_table(last, TableKind.CHAIN_LAST)
+            wait_event(frames, EventCode.ONCE_DONE, timeout_s=30)
+            h.wait_sim(0.05)
+        finally:
+            lk.close()
+        log = h.log()
+    start = log.rising("SYNC")[0]
+    assert_played(log, start, first)
+    assert log.duty_at(start + (CHUNK + 0.5) * 1e-3) == 0.0  # the reversal's sample at 0
+    magnitudes = [abs(q) for q in last[1:]]
+    assert_played(log, start + (CHUNK + 1) * 1e-3, magnitudes)
+    assert log.rising("DIR") and start + CHUNK * 1e-3 < log.rising("DIR")[-1] < start + (CHUNK + 2) * 1e-3
