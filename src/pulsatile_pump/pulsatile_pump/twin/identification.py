@@ -40,6 +40,10 @@ class IdentifyRun:
     wall_s: float
 
 
+def _play_once_state(monitor: GraphMonitor) -> str | None:
+    return (monitor.status.get("arduino_bridge", {}).get("play_once") or {}).get("state")
+
+
 def identify_through_twin(work: Path, config_file: Path, twin_args: list[str], timeout_s: float = 900.0,
                           ) -> IdentifyRun:
     """Start the twin and the rig's nodes, run `identify` (graph mode) with config_file, stop all."""
@@ -61,7 +65,9 @@ def identify_through_twin(work: Path, config_file: Path, twin_args: list[str], t
              "--timeout-s", "60", "--sensor-from", str(TwinConfig.load().rig_path)],
             capture_output=True, text=True, timeout=timeout_s,
         )
-        time.sleep(0.5)  # the bridge's next status (play_once done)
+        deadline = time.monotonic() + 30.0  # the bridge's status once the firmware said ONCE_DONE
+        while time.monotonic() < deadline and _play_once_state(monitor) in ("feeding", "fed", None):
+            time.sleep(0.1)
         bridge = dict(monitor.status.get("arduino_bridge", {}))
     finally:
         monitor.close()
