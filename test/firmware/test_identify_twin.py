@@ -6,7 +6,7 @@ The programme (a short one: 4 staircase levels held 5 s, one step amplitude, 3 s
 27 s, 27 firmware tables) goes out as one `play_once_table`; the bridge feeds it to the
 firmware as a chained play-once; identify lines it up with the measured flow (cross-correlation,
 DAQ clock). The model must match the core's identify_rig on the same plant, noise and programme
-within bench/identification.py's tolerances. Timing is the firmware's simulated clock.
+within bench/identification.py's tolerances, with as many poles. Timing is the firmware's simulated clock.
 """
 
 from __future__ import annotations
@@ -93,7 +93,9 @@ def test_model_through_the_firmware_matches_identify_rig(through_twin):
     for name, goal in GOALS_PERCENT.items():
         reference = core.dynamics.parameters[name]
         assert abs(100.0 * (through[name] - reference) / reference) <= goal, (name, through[name], reference)
-    assert report["order_selection"]["verdict"].startswith(core.dynamics.structure.label)
+    # the poles as identify_rig's; a zero may come on top: the DAQ samples a fraction of a PWM
+    # period after its start, a lead the zero-order-hold model can only fit with one (docs/twin.md)
+    assert report["structure"].startswith(f"{core.dynamics.structure.poles} poles"), report["structure"]
     model = PumpModel.load(run.model_file)
     duty = np.array([0.2, 0.4, 0.6, 0.8])
     assert np.max(np.abs(model.steady_flow(duty) - core.model.steady_flow(duty))) <= STEADY_TOLERANCE_LPM
