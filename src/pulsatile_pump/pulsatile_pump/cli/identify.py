@@ -34,7 +34,7 @@ from ..core.identification import (
     identify_rig,
     programme_table,
 )
-from ..core.identification.alignment import duty_from_table
+from ..core.identification.alignment import line_up
 from ..core.identification.figures import write_figures
 from ..core.identification.programme import trim_idle
 from ..core.model import Actuator, PumpModel
@@ -134,7 +134,7 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
 
 
 def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> IdentificationResult:
-    """Publish the programme on `play_once_table` and collect `flow` and `duty_applied`."""
+    """Publish the programme on `play_once_table`, collect `flow`, line the programme up with it."""
     t, duty, flow = collect_from_graph(config, args.rate_hz, args.namespace or "", args.timeout_s,
                                        ProgressPrinter(args.quiet, "lab"))
     return fit_from_data(t, duty, flow, config, Actuator(), sensor=known_sensor(args))
@@ -143,7 +143,13 @@ def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> Identi
 def collect_from_graph(
     config: IdentificationConfig, rate_hz: float, namespace: str, timeout_s: float, progress: ProgressPrinter,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Play the programme once through a running graph; returns (t s, duty, flow l/min) per sample."""
+    """Play the programme once through a running graph; returns (t s, duty, flow l/min) per sample.
+
+    The duty of each flow sample is the known programme lined up with the measured flow by
+    cross-correlation (`aligned_duty`), on the flow's own clock: on a rig the flow carries the
+    DAQ's clock and `duty_applied` the firmware's (one value per 0.1 s status poll, another
+    origin, up to 0.5 % rate apart), so `duty_applied` only tells how far the playback got.
+    """
     import rclpy
     from rclpy.node import Node
     from std_msgs.msg import Float64MultiArray
@@ -160,6 +166,9 @@ def collect_from_graph(
                              ri.STREAM_QOS)
     node.create_subscription(Float64MultiArray, ri.DUTY_APPLIED,
                              lambda m: duty_blocks.append(ri.unpack_samples(m)), ri.STREAM_QOS)
+    marks_s: list[float] = []  # period starts on the flow's clock: the firmware's sync pulse
+    node.create_subscription(Float64MultiArray, ri.PERIOD_START,
+                             lambda m: marks_s.append(ri.unpack_period_start(m)[1]), ri.EVENT_QOS)
     publisher = node.create_publisher(Float64MultiArray, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
     try:
         deadline = time.monotonic() + timeout_s
@@ -170,6 +179,7 @@ def collect_from_graph(
                     f"no pump on `{node.resolve_topic_name(ri.PLAY_ONCE_TABLE)}` within {timeout_s} s: "
                     f"start sim_pump or arduino_bridge (same ROS_DOMAIN_ID, namespace {namespace!r})"
                 )
+        wait_for_flow_before(node, flow_blocks)
         publisher.publish(ri.pack_vector(table))
         watch = PlaybackWatch(table.size, rate_hz)
         step = -1
@@ -206,13 +216,28 @@ def collect_from_graph(
     flow = np.concatenate([b[1] for b in flow_blocks]) * ri.LPM_PER_M3S
     order = np.argsort(flow_t, kind="stable")
     flow_t, flow = flow_t[order], flow[order]
-    if duty_blocks:
-        duty_t = np.concatenate([b[0] for b in duty_blocks])
-        duty_values = np.concatenate([b[1] for b in duty_blocks])
-        duty = held_values_at(flow_t, duty_t, duty_values)
-    else:
-        duty = aligned_duty(table, flow_t, flow)
-    return trim_to_programme(flow_t, duty, flow)
+    marks = np.searchsorted(flow_t, np.asarray(marks_s) - 1e-9)  # first flow sample at or after each
+    return trim_to_programme(flow_t, aligned_duty(table, flow_t, flow, marks[marks < flow_t.size]), flow)
+
+
+FLOW_BEFORE_PROGRAMME_S = 1.0
+"""Flow recorded before the programme goes out: the cross-correlation needs the programme's start
+inside the recording (a rig's flow arrives all the time, so a late subscription loses its start)."""
+FLOW_WAIT_S = 3.0
+"""How long to wait for that flow: a lockstep simulated pump stands still (publishes nothing)
+until it has something to play, and loses no sample when it starts."""
+
+
+def wait_for_flow_before(node, flow_blocks: list) -> None:
+    """Spin until FLOW_BEFORE_PROGRAMME_S of flow arrived, or none came within FLOW_WAIT_S."""
+    import rclpy
+
+    deadline = time.monotonic() + FLOW_WAIT_S
+    while not (flow_blocks and flow_blocks[-1][0][-1] - flow_blocks[0][0][0] >= FLOW_BEFORE_PROGRAMME_S):
+        late = time.monotonic() - deadline
+        if late > 0 and (not flow_blocks or late > 10 * FLOW_BEFORE_PROGRAMME_S):
+            return  # an idle lockstep pump (no flow yet), or a rig slower than 1/10 of real time
+        rclpy.spin_once(node, timeout_sec=0.05)
 
 
 class PlaybackWatch:
@@ -259,13 +284,21 @@ class PlaybackWatch:
         return played >= self.table_samples + margin  # lockstep pumps stop the clock at the end
 
 
-def aligned_duty(table: np.ndarray, flow_t: np.ndarray, flow: np.ndarray) -> np.ndarray:
-    """Duty per flow sample for a rig that does not report it: the table lined up with the flow."""
+def aligned_duty(
+    table: np.ndarray, flow_t: np.ndarray, flow: np.ndarray, marks: np.ndarray | tuple = ()
+) -> np.ndarray:
+    """Duty per flow sample: the played table lined up with the flow (core.identification.alignment:
+    cross-correlation with the flow config/model.yaml predicts gives the start and the pump's clock
+    rate; a sync mark, a `period_start` at the programme's first sample, fixes the start)."""
     rate = float(1.0 / np.median(np.diff(flow_t)))
-    duty, correlation = duty_from_table(table, rate, flow, PumpModel.load(config_file("model.yaml")))
-    print(f"identify: no `duty_applied`: the programme was lined up with the flow "
-          f"(correlation {correlation:.2f})", file=sys.stderr)
-    return duty
+    aligned = line_up(table, rate, flow, PumpModel.load(config_file("model.yaml")), marks)
+    start = int(np.ceil(aligned.start))
+    how = "at a sync mark" if start in set(np.asarray(marks).tolist()) else "by cross-correlation"
+    print(f"identify: the programme was lined up with the flow: it starts {how} at flow sample {start} "
+          f"(t = {flow_t[start]:.4f} s on the flow's clock), the pump's clock "
+          f"{-aligned.clock_error_ppm:+.0f} ppm against the flow's (correlation {aligned.correlation:.2f})",
+          file=sys.stderr)
+    return aligned.duty
 
 
 def read_flow_and_table(path: str | Path, namespace: str | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,101 @@
+"""`identify` in graph mode through the real firmware: the twin's rig nodes (arduino_bridge on
+the ELF's pty in simavr, flow_sensor reading the twin's DAQ on its own clock) and the identify
+command as its own process.
+
+The programme (a short one: 4 staircase levels held 5 s, one step amplitude, 3 s of PRBS;
+27 s, 27 firmware tables) goes out as one `play_once_table`; the bridge feeds it to the
+firmware as a chained play-once; identify lines it up with the measured flow (cross-correlation,
+DAQ clock). The model must match the core's identify_rig on the same plant, noise and programme
+within bench/identification.py's tolerances, with as many poles. Timing is the firmware's simulated clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import simharness
+import yaml
+from twin_helpers import twin_domain
+
+pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
+
+SEED = 5
+GOALS_PERCENT = {"dc_gain": 2.0, "slow_pole_rad_s": 3.0, "resonance_hz": 1.0, "damping": 15.0}
+"""bench/identification.py's tolerances (the same numbers, its GOALS_PERCENT)."""
+STEADY_TOLERANCE_LPM = 0.0075
+"""0.5 % of 1.5 l/min: bench/identification.py's steady-state map goal."""
+
+
+def short_programme(path) -> None:
+    """config/identification.yaml with fewer levels, one step amplitude and a shorter PRBS."""
+    from pulsatile_pump.core.paths import config_file
+
+    data = yaml.safe_load(config_file("identification.yaml").read_text())
+    ident = data["/**"]["ros__parameters"]["identification"]
+    ident["staircase"].update(levels_duty=[0.1, 0.3, 0.5, 0.8], weights=[0.5, 5.0, 1.0, 1.0],
+                              table_hold_s=5.0)
+    ident["steps"].update(amplitudes_duty=[0.08], hold_s=1.0, prbs_s=3.0)
+    path.write_text(yaml.safe_dump(data))
+
+
+@pytest.fixture(scope="module")
+def through_twin(firmware_built, tmp_path_factory):
+    from pulsatile_pump.twin.identification import identify_through_twin
+
+    work = tmp_path_factory.mktemp("identify_twin")
+    config = work / "identification.yaml"
+    short_programme(config)
+    with twin_domain(66):
+        run = identify_through_twin(work, config, ["--seed", str(SEED)])
+    print(f"identify through the twin: {run.wall_s:.0f} s wall")
+    return run, config
+
+
+def test_the_bridge_fed_the_programme_as_a_chain_without_underrun(through_twin):
+    bridge = through_twin[0].bridge_status
+    chain = bridge.get("play_once", {})
+    assert chain.get("state") == "done", bridge
+    assert chain["chunks"] >= 24 and chain["started"] == chain["committed"] == chain["chunks"]
+    assert bridge.get("chain_underruns") == 0
+
+
+def test_identify_lines_the_programme_up_at_the_sync_edge(through_twin):
+    """The start identify found (on the DAQ clock) is the first DAQ sample after the firmware's
+    sync edge at the programme's first sample (the twin's truth)."""
+    from pulsatile_pump.twin.server import read_truth
+
+    run = through_twin[0]
+    twin_dir = run.twin_dir
+    line = next(x for x in run.stderr.splitlines() if "lined up with the flow" in x)
+    assert "at a sync mark" in line, line
+    start_s = float(line.split("(t = ")[1].split(" s")[0])
+    edges = simharness.parse_log(twin_dir / "harness-1.log").rising("SYNC")
+    truth = read_truth(twin_dir / "truth.f64")
+    first_after = truth["daq_index"][np.searchsorted(truth["firmware_t_s"], edges[-1])]
+    assert round(start_s * 1000.0) == first_after, (line, edges)
+    assert abs(float(line.split("clock ")[1].split(" ppm")[0])) < 200  # the twin's DAQ: 2 ppm wander
+
+
+def test_model_through_the_firmware_matches_identify_rig(through_twin):
+    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
+    from pulsatile_pump.core.model import PumpModel
+    from pulsatile_pump.twin.config import TwinConfig
+
+    run, config = through_twin
+    report = run.report
+    twin = TwinConfig.load()
+    rig = twin.rig()
+    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
+    core = identify_rig(rig, IdentificationConfig.load(config), sensor=rig.config.sensor)
+    through = report["parameters"]
+    for name, goal in GOALS_PERCENT.items():
+        reference = core.dynamics.parameters[name]
+        assert abs(100.0 * (through[name] - reference) / reference) <= goal, (name, through[name], reference)
+    # the poles as identify_rig's; a zero may come on top: the DAQ samples a fraction of a PWM
+    # period after its start, a lead the zero-order-hold model can only fit with one (docs/twin.md)
+    assert report["structure"].startswith(f"{core.dynamics.structure.poles} poles"), report["structure"]
+    model = PumpModel.load(run.model_file)
+    duty = np.array([0.2, 0.4, 0.6, 0.8])
+    assert np.max(np.abs(model.steady_flow(duty) - core.model.steady_flow(duty))) <= STEADY_TOLERANCE_LPM
