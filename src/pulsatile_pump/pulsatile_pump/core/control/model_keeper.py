@@ -1,0 +1,222 @@
+"""The ILC with its model kept current, and warm starts that keep what was learned of the plant.
+
+`ModelKeepingController` wraps an IterativeLearningController. After every learned period it
+tests the model against the law's rig/model ratios (model_refinement.refine_model: a stated
+model, a likelihood-ratio test); when the rig differs significantly it rebuilds the ILC on the
+refined model and moves everything learned over (`warm_start`), so the learning continues on
+the model of the rig as it is now and `history` says what changed at which period.
+
+`retarget(fresh)` is a run-time change of heart rate, waveform or model: the fresh controller
+(built from rest, knowing nothing) gets
+  - the plant state the rig will be in when its first table lands (the old model's state,
+    mapped into the new model's coordinates by matching its free response: what the past
+    does to the coming period is the same whatever the state space realisation);
+  - with the same waveform: the learned table and the whole learning law, its rig/model
+    ratios re-referenced to the new model (g' = g P_old / P_new: the same knowledge of the rig);
+  - with another waveform (other harmonics): not the old table, but the prior of the
+    rig/model ratio at the new harmonics from the refined model's parameter covariance
+    (Refinement.ratio_variance), in place of the wide prior from the settings' stated errors,
+    so the first steps at the new rate are as large as what is known of the plant allows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..errors import PumpConfigError
+from ..model import PumpModel
+from ..waveform import FourierWaveform
+from .ilc import IterativeLearningController
+from .model_refinement import (
+    Refinement,
+    RefinementSettings,
+    mean_gain_factor,
+    refine_model,
+    rereferenced_ratio,
+)
+
+RATIO_VARIANCE_FLOOR = 1e-4  # (1 % rms): the model's structure is never known better than this
+
+Builder = Callable[[PumpModel, FourierWaveform], IterativeLearningController]
+
+
+def _harmonics_hz(controller: IterativeLearningController) -> np.ndarray:
+    """Frequencies of the law's harmonics (the virtual flow's rfft bins over one period), Hz."""
+    return np.arange(controller.law.bins) / controller.waveform.period_s
+
+
+def _same_waveform(old: IterativeLearningController, new: IterativeLearningController) -> bool:
+    return (old.reference_lpm.shape == new.reference_lpm.shape
+            and np.array_equal(old.reference_lpm, new.reference_lpm)
+            and old.lifted.size == new.lifted.size and old.rate_hz == new.rate_hz)
+
+
+def _same_plant(a: PumpModel, b: PumpModel) -> bool:
+    return a.numerator == b.numerator and a.denominator == b.denominator
+
+
+def transferred_state(old: IterativeLearningController, new: IterativeLearningController,
+                      tables_in_flight: int) -> np.ndarray:
+    """The plant state at the boundary where new's first table lands, in new's coordinates.
+
+    tables_in_flight: old tables the rig plays before that boundary (0 right after an update
+    with the rig waiting for it; 1 for a change during a period: the table being played).
+    """
+    state = old.start_state
+    for coefficients in list(old._committed)[:tables_in_flight]:
+        state = old.lifted.next_state(state, old.model.actuator.quantise(old._duty_of(coefficients)))
+    rows = min(old.lifted.samples, new.lifted.samples)
+    free_old = old.lifted.free_response[:rows] @ state  # what the past does to the next period
+    mapped, *_ = np.linalg.lstsq(new.lifted.free_response[:rows], free_old, rcond=None)
+    return mapped
+
+
+def warm_start(
+    old: IterativeLearningController,
+    new: IterativeLearningController,
+    refinement: Refinement | None = None,
+    tables_in_flight: int = 1,
+) -> IterativeLearningController:
+    """new, carrying what old learned of the plant (see module doc). Returns new."""
+    new.start_state = transferred_state(old, new, tables_in_flight)
+    new.periods_seen = max(new.periods_seen, new.settings.skip_periods)  # not from rest: learn at once
+    if _same_waveform(old, new):
+        law = old.law
+        f = _harmonics_hz(old)
+        law.ratio, law.ratio_variance = rereferenced_ratio(old.model, new.model, f, law.ratio,
+                                                           law.ratio_variance)
+        _, law.ratio_prior_variance = rereferenced_ratio(old.model, new.model, f, law.ratio,
+                                                         law.ratio_prior_variance)
+        if law._last_step is not None:  # the x-step of the same coefficients on the new model
+            law._last_step = law._last_step * (new.model.frequency_response(f)
+                                               / old.model.frequency_response(f))
+        new.law = law
+        new.coefficients = old.coefficients.copy()
+        new.initial_mean_duty = old.initial_mean_duty
+        new.periods_learned = old.periods_learned
+    elif refinement is not None:
+        known = np.maximum(refinement.ratio_variance(_harmonics_hz(new)), RATIO_VARIANCE_FLOOR)
+        prior = np.minimum(new.law.ratio_prior_variance, known)
+        new.law.ratio_prior_variance = prior
+        new.law.ratio_variance = prior.copy()
+    if new.settings.update_delay_periods == 0:
+        new._committed.clear()  # the opening: the table plus the correction from the state it meets
+        new._commit_next()
+    return new
+
+
+class ModelKeepingController:
+    """An ILC whose model is refined from its own data and kept across run-time changes."""
+
+    name = "ilc"
+
+    def __init__(self, controller: IterativeLearningController, build: Builder,
+                 settings: RefinementSettings | None = None):
+        self.inner = controller
+        self.build = build
+        self.settings = settings or RefinementSettings()
+        self.last_refinement: Refinement | None = None
+        self.history: list[dict[str, Any]] = []  # adoptions: period, what changed
+        self.periods = 0
+
+    # -- the PeriodicController protocol, passed through ----------------------------------
+
+    @property
+    def model(self) -> PumpModel:
+        return self.inner.model
+
+    @property
+    def waveform(self) -> FourierWaveform:
+        return self.inner.waveform
+
+    @property
+    def reference_lpm(self) -> np.ndarray:
+        return self.inner.reference_lpm
+
+    @property
+    def rate_hz(self) -> float:
+        return self.inner.rate_hz
+
+    @property
+    def offset_duty(self) -> float:
+        return self.inner.offset_duty
+
+    def table(self) -> np.ndarray:
+        return self.inner.table()
+
+    def period_not_learned(self) -> np.ndarray:
+        return self.inner.period_not_learned()
+
+    def update(self, measured_lpm: np.ndarray) -> np.ndarray:
+        """The ILC's update, then the model test; a significant refinement is adopted at once."""
+        self.inner.update(measured_lpm)
+        self.last_measured_lpm = np.asarray(measured_lpm, dtype=float)
+        self.periods += 1
+        if self.inner.periods_learned > 0:
+            self.refine()
+        return self.inner.table()
+
+    # -- the model kept current -----------------------------------------------------------
+
+    def refine(self) -> Refinement:
+        """Test the model against the law's ratios; adopt the refined model when significant."""
+        inner = self.inner
+        law = inner.law
+        seen = _harmonics_hz(inner) <= inner.settings.metric_cutoff_hz  # what the learning excites
+        x = inner.lifted.virtual_flow(inner.coefficients)  # the learned table, periodic, on the model
+        try:
+            gain = mean_gain_factor(inner.model, x, float(np.mean(self.last_measured_lpm)))
+        except PumpConfigError:
+            gain = None
+        refinement = refine_model(inner.model, _harmonics_hz(inner)[seen], law.ratio[seen],
+                                  law.ratio_variance[seen], self.settings, gain_factor=gain)
+        self.last_refinement = refinement
+        if refinement.adopted:
+            name = inner.model.name if inner.model.name.endswith("refined") else f"{inner.model.name} refined"
+            refined = PumpModel(refinement.model.numerator, refinement.model.denominator,
+                                refinement.model.nonlinearity, refinement.model.actuator,
+                                refinement.model.input_full_scale_counts, name)
+            fresh = self.build(refined, inner.waveform)
+            self.inner = warm_start(inner, fresh, refinement, int(inner.settings.update_delay_periods))
+            self.history.append({"period": self.periods - 1, "changes": refinement.changes(),
+                                 **refinement.as_dict()})
+        return refinement
+
+    def retarget(self, fresh: IterativeLearningController, tables_in_flight: int = 1) -> None:
+        """A run-time change (heart rate, waveform, model): fresh, warm-started from this one."""
+        refinement = self.last_refinement
+        if refinement is not None and not _same_plant(fresh.model, self.inner.model):
+            refinement = None  # the covariance is of the old model's parameters
+        self.inner = warm_start(self.inner, fresh, refinement, tables_in_flight)
+
+    def state(self) -> dict[str, Any]:
+        state = dict(self.inner.state())
+        state["model_refinements"] = len(self.history)
+        if self.last_refinement is not None:
+            state["model_refinement"] = self.last_refinement.changes()
+        return state
+
+
+def run_rate_changes(rig, controller: ModelKeepingController, waveforms: list[FourierWaveform],
+                     periods: int, warm: bool = True) -> list[list]:
+    """Play `periods` periods of each waveform in turn on one running rig (the core's closed loop).
+
+    The change lands at a period boundary, the rig waiting for it (tables_in_flight 0, as the
+    lockstep graph). warm=False is what a rebuild from scratch does: a fresh ILC that takes the
+    pump to be at rest and knows nothing of it. Returns the PeriodResults per waveform.
+    """
+    from ..closed_loop import run_closed_loop
+
+    results = []
+    for index, waveform in enumerate(waveforms):
+        if index:
+            fresh = controller.build(controller.model, waveform)
+            if warm:
+                controller.retarget(fresh, tables_in_flight=0)
+            else:
+                controller.inner = fresh
+        results.append(run_closed_loop(rig, controller, periods))
+    return results
