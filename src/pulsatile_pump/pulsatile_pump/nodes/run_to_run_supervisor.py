@@ -34,6 +34,9 @@ from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
 from .diagnostics import DiagnosticsPublisher, Health
+from .model_keeping import PARAMETERS as KEEPER_PARAMETERS
+from .model_keeping import SPECS as KEEPER_SPECS
+from .model_keeping import SupervisorModelKeeper
 from .run_config import control_specs, make_controller, model_specs, waveform_specs
 
 SPECS = [
@@ -78,6 +81,9 @@ class RunToRunSupervisor(Node):
         self.offset_pub = self.create_publisher(Float64, ri.DUTY_OFFSET, ri.LATCHED_QOS)
         self.metrics_pub = self.create_publisher(Float64MultiArray, ri.PERIOD_METRICS, ri.STREAM_QOS)
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
+        self.model_pub = self.create_publisher(String, ri.MODEL, ri.LATCHED_QOS)  # refined models
+        self.model_keeper = SupervisorModelKeeper()
+        self._adopting = False
         self.table_sequence = 0
         self.offset_sequence = 0
         self.periods_done = 0
@@ -94,7 +100,7 @@ class RunToRunSupervisor(Node):
         self._pending: deque[tuple[int, float]] = deque()
         self.params = ParameterGuard(
             self,
-            SPECS + waveform_specs() + model_specs() + control_specs(),
+            SPECS + KEEPER_SPECS + waveform_specs() + model_specs() + control_specs(),
             validate=self._check,
             on_change=self._reconfigure,
         )
@@ -130,7 +136,8 @@ class RunToRunSupervisor(Node):
         return bool(np.array_equal(np.asarray(controller.table()), expected))
 
     def _build_controller(self) -> None:
-        self.controller = make_controller(self.params.values)
+        self.controller = self.model_keeper.controller(  # warm start from the last (model_keeping.py)
+            make_controller(self.params.values), getattr(self, "controller", None), self.params.values)
         self.optimum: dict[str, float] = {}
         if self.params["report_optimum"]:
             self._start_optimum(self.controller)
@@ -159,7 +166,10 @@ class RunToRunSupervisor(Node):
         threading.Thread(target=compute, name="constrained_optimum", daemon=True).start()
 
     def _reconfigure(self, changed: set[str]) -> None:
-        if changed <= {"max_buffer_s", "follow_model_topic", "report_optimum"}:
+        if self._adopting or changed <= {"max_buffer_s", "follow_model_topic", "report_optimum"}:
+            return
+        if changed <= KEEPER_PARAMETERS:
+            self.model_keeper.configure(self.controller, self.params.values)
             return
         self._build_controller()
         self.get_logger().info(f"controller rebuilt after {sorted(changed)}: new table from the next period")
@@ -322,6 +332,7 @@ class RunToRunSupervisor(Node):
             row.update(period_error(measured_lpm, self.reference_lpm, self.rate_hz).as_dict())
             if period.ok:
                 table = self.controller.update(measured_lpm)
+                self._publish_refinement(index, start)
                 if self.offset_mode:
                     self._publish_offset(self.controller.offset_duty)
                 else:
@@ -339,6 +350,22 @@ class RunToRunSupervisor(Node):
         row["compute_ms"] = 1e3 * (time.perf_counter() - began)
         self.periods_done += 1
         self._publish_metrics(row)
+
+    def _publish_refinement(self, index: int, start: float) -> None:
+        """A model the controller refined from this period: into the parameters and on `model`."""
+        text = self.model_keeper.new_refinement(self.controller, index, start)
+        if text is None:
+            return
+        from rclpy.parameter import Parameter
+
+        self._adopting = True  # the controller already runs on it: no rebuild
+        try:
+            values = self.controller.model.to_parameters("model.")
+            self.set_parameters([Parameter(k, value=v) for k, v in values.items() if k in self.params.specs])
+        finally:
+            self._adopting = False
+        self.model_pub.publish(String(data=text))
+        self.get_logger().info(f"model refined after period {index}: {text.splitlines()[0]}")
 
     def _not_learned(self) -> None:
         """A played period the controller must not learn from: it still moves its plant state on.

@@ -114,8 +114,9 @@ class ModelKeepingController:
     name = "ilc"
 
     def __init__(self, controller: IterativeLearningController, build: Builder,
-                 settings: RefinementSettings | None = None):
+                 settings: RefinementSettings | None = None, refining: bool = True):
         self.inner = controller
+        self.refining = refining  # test and adopt refined models after each update
         self.build = build
         self.settings = settings or RefinementSettings()
         self.last_refinement: Refinement | None = None
@@ -155,7 +156,7 @@ class ModelKeepingController:
         self.inner.update(measured_lpm)
         self.last_measured_lpm = np.asarray(measured_lpm, dtype=float)
         self.periods += 1
-        if self.inner.periods_learned > 0:
+        if self.refining and self.inner.periods_learned > 0:
             self.refine()
         return self.inner.table()
 

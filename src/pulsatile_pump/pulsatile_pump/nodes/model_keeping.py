@@ -1,0 +1,83 @@
+"""The supervisor's model keeping: warm starts on run-time changes, the refined model on `model`.
+
+Not a node: the run_to_run_supervisor holds one and calls it where it builds its controller and
+after each update; the science is core.control.model_keeper / model_refinement.
+
+`model` has two publishers, on purpose and without a fight: the trajectory generator publishes
+the *configured* model (its parameters: the file identify wrote, a user's change) whenever they
+change, and the supervisor publishes the model it *refined* from the running rig, with what
+changed, at which period and rig time (`refinement.*` keys beside `model.*`; readers of the
+model ignore them). A supervisor adopts a model from the topic only when it differs from its
+own parameters, so its own messages are no-ops to it, and a new configured model from the
+generator is taken as a run-time change (warm start, below). Both are latched; the newest of
+each is in every bag.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import yaml
+
+from ..core.control.ilc import IterativeLearningController
+from ..core.control.model_keeper import ModelKeepingController
+from ..core.control.model_refinement import RefinementSettings
+from ..core.yaml_io import unflatten
+from .common import ParamSpec
+
+SPECS = [
+    ParamSpec("model_refinement.enabled", False,
+              "refine the model from the ILC's rig/model ratios while running and adopt it when the "
+              "likelihood-ratio test says the rig differs (docs/control.md: off by default, the "
+              "law's ratio estimates are not yet reliable enough)"),
+    ParamSpec("model_refinement.significance", 1e-3,
+              "false-adoption chance of the refinement's test per period", 1e-12, 0.5),
+    ParamSpec("warm_start", True,
+              "on a run-time change of waveform, heart rate or model keep what was learned of the plant "
+              "(its state, the learning law, the table when the waveform is the same)"),
+]
+PARAMETERS = {spec.name for spec in SPECS}
+
+
+class SupervisorModelKeeper:
+    """Wraps the supervisor's ILC (core ModelKeepingController) and reports its refinements."""
+
+    def __init__(self) -> None:
+        self.published = 0  # refinements published on `model`
+
+    def controller(self, fresh: Any, previous: Any, values: dict[str, Any]) -> Any:
+        """The controller to use: fresh, warm-started from previous when both are ILCs."""
+        if not isinstance(fresh, IterativeLearningController):
+            return fresh
+        if values["warm_start"] and isinstance(previous, ModelKeepingController):
+            self.configure(previous, values)
+            previous.retarget(fresh, tables_in_flight=1)  # the table being played lands first
+            return previous
+
+        def build(model, waveform, like=fresh):
+            return IterativeLearningController(model, waveform, like.rate_hz, like.settings, like.sensor)
+
+        keeper = ModelKeepingController(fresh, build)
+        self.configure(keeper, values)
+        return keeper
+
+    @staticmethod
+    def configure(controller: Any, values: dict[str, Any]) -> None:
+        """model_refinement.* onto the controller (no rebuild: they only gate the test)."""
+        if isinstance(controller, ModelKeepingController):
+            significance = float(values["model_refinement.significance"])
+            controller.settings = RefinementSettings(significance=significance)
+            controller.refining = bool(values["model_refinement.enabled"])
+
+    def new_refinement(self, controller: Any, period_index: int, start_time_s: float) -> str | None:
+        """The `model` text of a refinement adopted since the last call, else None."""
+        history = getattr(controller, "history", [])
+        if len(history) <= self.published:
+            return None
+        self.published = len(history)
+        entry = history[-1]
+        params = controller.model.to_parameters("model.")
+        params.update({"refinement.period_index": int(period_index),
+                       "refinement.rig_time_s": float(start_time_s),
+                       "refinement.changes": str(entry["changes"]), "refinement.count": len(history)})
+        return yaml.safe_dump({"/**": {"ros__parameters": unflatten(params)}}, sort_keys=False)
