@@ -62,7 +62,8 @@ TOPICS = [
         "labelled per-period metrics (% , s, l/min, duty, ms)",
         "stream",
     ),
-    (ri.MODEL, "std_msgs/String", "model.* as a ROS 2 parameters YAML", "latched"),
+    (ri.MODEL, "std_msgs/String", "model.* as a ROS 2 parameters YAML (supervisor: the refined model, "
+     "with refinement.* saying what changed and when)", "latched"),
     (ri.STATUS, "std_msgs/String", "JSON: node, state, counters, last_error", "event"),
     (
         ri.RECORDED,
@@ -105,7 +106,7 @@ NODES = {
         "srv": "",
     },
     "run_to_run_supervisor": {
-        "pub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.PERIOD_METRICS, ri.STATUS, "/diagnostics"],
+        "pub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.PERIOD_METRICS, ri.MODEL, ri.STATUS, "/diagnostics"],
         "sub": [ri.FLOW, ri.PERIOD_START, ri.MODEL],
         "srv": "",
     },
@@ -130,6 +131,7 @@ def node_specs() -> dict[str, list]:
         bag_recorder,
         flow_sensor,
         foxglove_bridge_lite,
+        model_keeping,
         run_to_run_supervisor,
         sim_pump,
     )
@@ -140,7 +142,7 @@ def node_specs() -> dict[str, list]:
         "sim_pump": sim_pump.SPECS + sim_pump.plant_and_rig_specs(),
         "flow_sensor": flow_sensor.SPECS,
         "trajectory_generator": shared,
-        "run_to_run_supervisor": run_to_run_supervisor.SPECS + shared,
+        "run_to_run_supervisor": run_to_run_supervisor.SPECS + model_keeping.SPECS + shared,
         "bag_recorder": bag_recorder.SPECS,
         "arduino_bridge": arduino_bridge.SPECS,
         "foxglove_bridge_lite": foxglove_bridge_lite.SPECS,
