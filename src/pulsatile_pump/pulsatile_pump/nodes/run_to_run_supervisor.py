@@ -84,6 +84,8 @@ class RunToRunSupervisor(Node):
         self.model_pub = self.create_publisher(String, ri.MODEL, ri.LATCHED_QOS)  # refined models
         self.model_keeper = SupervisorModelKeeper()
         self._adopting = False
+        self.rebuild_cold = False  # set by a re-identification (nodes/reidentify.py)
+        self.ignore_flow_before_s = -np.inf
         self.table_sequence = 0
         self.offset_sequence = 0
         self.periods_done = 0
@@ -110,6 +112,10 @@ class RunToRunSupervisor(Node):
         self.create_subscription(String, ri.MODEL, self._on_model, ri.LATCHED_QOS)
         self.create_timer(1.0, self._publish_status)
         self.diagnostics = DiagnosticsPublisher(self, "learning", self._health)
+        from . import reidentify
+
+        self.create_service(reidentify.service_type(), reidentify.REIDENTIFY_SERVICE,
+                            lambda request, response: reidentify.serve(self, request, response))
         self._publish_opening(-1)
 
     # -- configuration --------------------------------------------------------------------
@@ -136,8 +142,9 @@ class RunToRunSupervisor(Node):
         return bool(np.array_equal(np.asarray(controller.table()), expected))
 
     def _build_controller(self) -> None:
+        previous = None if self.rebuild_cold else getattr(self, "controller", None)
         self.controller = self.model_keeper.controller(  # warm start from the last (model_keeping.py)
-            make_controller(self.params.values), getattr(self, "controller", None), self.params.values)
+            make_controller(self.params.values), previous, self.params.values)
         self.optimum: dict[str, float] = {}
         if self.params["report_optimum"]:
             self._start_optimum(self.controller)
@@ -190,10 +197,10 @@ class RunToRunSupervisor(Node):
         if changes:
             from rclpy.parameter import Parameter
 
-            results = self.set_parameters([Parameter(k, value=v) for k, v in changes.items()])
-            refused = [r.reason for r in results if not r.successful]
-            if refused:
-                self.last_error = "model from topic refused: " + "; ".join(refused)
+            # atomically: one rebuild for the whole model, not one per parameter
+            result = self.set_parameters_atomically([Parameter(k, value=v) for k, v in changes.items()])
+            if not result.successful:
+                self.last_error = f"model from topic refused: {result.reason}"
 
     # -- updates --------------------------------------------------------------------------------
 
@@ -226,6 +233,8 @@ class RunToRunSupervisor(Node):
 
     def _on_flow(self, msg: Float64MultiArray) -> None:
         t, flow = ri.unpack_samples(msg)
+        keep = t > self.ignore_flow_before_s  # a re-identification's programme is not a period
+        t, flow = t[keep], flow[keep]
         if t.size == 0:
             return
         self._times.append(t)
@@ -267,6 +276,12 @@ class RunToRunSupervisor(Node):
         self._times, self._flows = ([t[new]], [q[new]]) if np.any(new) else ([], [])
         self._newest_time = float(t[new].max()) if np.any(new) else -np.inf
         self._skip_next = True
+
+    def forget_samples(self) -> None:
+        """Drop the buffered flow and the periods announced (after a re-identification)."""
+        self._pending.clear()
+        self._times, self._flows = [], []
+        self._newest_time = -np.inf
 
     def _samples(self) -> tuple[np.ndarray, np.ndarray]:
         if len(self._times) > 1:
@@ -361,7 +376,8 @@ class RunToRunSupervisor(Node):
         self._adopting = True  # the controller already runs on it: no rebuild
         try:
             values = self.controller.model.to_parameters("model.")
-            self.set_parameters([Parameter(k, value=v) for k, v in values.items() if k in self.params.specs])
+            self.set_parameters_atomically([Parameter(k, value=v) for k, v in values.items()
+                                            if k in self.params.specs])
         finally:
             self._adopting = False
         self.model_pub.publish(String(data=text))

@@ -1,0 +1,203 @@
+"""Re-identification on request, for the supervisor: the programme through the pump it drives.
+
+Not a node. The supervisor's `reidentify` service (pulsatile_pump_interfaces/srv/Reidentify)
+calls `GraphIdentification.run`: the identification programme (core.identification, the one
+`identify` plays) goes out on `play_once_table`, which the pump plays at once in place of its
+duty table; `flow` and `duty_applied` are collected by a helper node spun in its own thread (the
+supervisor's executor waits in the service call, so it learns nothing meanwhile) until the pump
+has played the whole table (cli.identify.PlaybackWatch); the fit is core.identification's
+fit_from_data with the supervisor's known sensor taken out. The supervisor then adopts the
+model (its parameters, a controller rebuilt from rest: the programme ends with the pump
+standing) and publishes it on `model`.
+"""
+
+from __future__ import annotations
+
+import copy
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, String
+
+from .. import ros_interface as ri
+from ..cli.identify import held_values_at, trim_to_programme
+from ..core.identification import IdentificationConfig, IdentificationError, fit_from_data, programme_table
+from ..core.model import PumpModel
+from ..core.sensor import SensorDynamics
+
+REIDENTIFY_SERVICE = "reidentify"
+READER_DEPTH = 10000  # blocks the reader may hold (the pump runs 10x real time and more)
+REST_S = 5.0  # duty 0 before the programme: the slow pole (~0.3 s) and the resonance (~0.8 s) die out
+
+
+def programme_start(duty_t_s: np.ndarray, duty: np.ndarray, played: np.ndarray) -> float | None:
+    """Rig time of the programme's first sample in the applied duty, None before it shows.
+
+    The pump starts a play-once table at its next block, in place of the duty table it was
+    playing, so the programme is found by content: the first run of samples that equals the
+    table (as the PWM plays it) for its first `window` samples (2 s, or all of a shorter table).
+    """
+    order = np.argsort(duty_t_s, kind="stable")
+    t, u = np.asarray(duty_t_s)[order], np.asarray(duty)[order]
+    window = min(2000, played.size)
+    if u.size < window:
+        return None
+    tolerance = 0.5 / 255.0
+    first = np.abs(u - played[0]) < tolerance
+    starts = np.flatnonzero(first & ~np.concatenate([[False], first[:-1]]))
+    for index in starts:
+        segment = u[index:index + window]
+        if segment.size == window and np.all(np.abs(segment - played[:window]) < tolerance):
+            return float(t[index])
+    return None
+
+
+class GraphIdentification:
+    """One identification through the running pump (see module doc)."""
+
+    def __init__(self, parent: Node, timeout_s: float = 60.0):
+        self.parent = parent
+        self.timeout_s = float(timeout_s)
+        self.last_sample_s = -np.inf  # rig time of the programme's last sample: older flow is its own
+
+    def run(self, model: PumpModel, sensor: SensorDynamics, rate_hz: float) -> tuple[Any, str]:
+        """(IdentificationResult, its summary); raises IdentificationError with the reason."""
+        config = IdentificationConfig.load()
+        programme, _segments = programme_table(config, rate_hz)
+        # the pump is running the duty table: it stands still first, so the programme starts
+        # from rest as `identify` plays it on an idle pump (its lead-in settles from there)
+        table = np.concatenate([np.zeros(round(REST_S * rate_hz)), programme])
+        node = Node("supervisor_reidentify", namespace=self.parent.get_namespace(),
+                    context=self.parent.context)
+        flow: list[tuple[np.ndarray, np.ndarray]] = []
+        duty: list[tuple[np.ndarray, np.ndarray]] = []
+        deep = copy.copy(ri.STREAM_QOS)
+        deep.depth = READER_DEPTH
+        node.create_subscription(Float64MultiArray, ri.FLOW,
+                                 lambda m: flow.append(ri.unpack_samples(m)), deep)
+        node.create_subscription(Float64MultiArray, ri.DUTY_APPLIED,
+                                 lambda m: duty.append(ri.unpack_samples(m)), deep)
+        publisher = node.create_publisher(Float64MultiArray, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
+        executor = SingleThreadedExecutor(context=self.parent.context)
+        executor.add_node(node)
+        done = threading.Event()
+        spinner = threading.Thread(target=lambda: self._spin(executor, done), daemon=True)
+        spinner.start()
+        try:
+            self._wait(lambda: publisher.get_subscription_count() > 0 and node.count_publishers(ri.FLOW) > 0,
+                       "no pump on play_once_table / flow")
+            publisher.publish(ri.pack_vector(table))
+            played = model.actuator.quantise(table)
+            window: list[float | None] = [None]
+
+            def finished() -> bool:
+                if not duty:
+                    return False
+                duty_t = np.concatenate([b[0] for b in list(duty)])
+                duty_u = np.concatenate([b[1] for b in list(duty)])
+                window[0] = programme_start(duty_t, duty_u, played)
+                return window[0] is not None and duty_t.max() >= window[0] + (table.size - 1.5) / rate_hz
+
+            self._wait(finished, "the pump did not play the programme", progress=lambda: len(flow))
+            deadline = time.monotonic() + self.timeout_s  # the last flow block may trail its duty block
+            while time.monotonic() < deadline and max(b[0][-1] for b in list(flow)) < (
+                    window[0] + (table.size - 1.5) / rate_hz):
+                time.sleep(0.02)
+        finally:
+            done.set()
+            spinner.join(timeout=5.0)
+            executor.remove_node(node)
+            node.destroy_node()
+        start = float(window[0])
+        flow_t = np.concatenate([b[0] for b in flow])
+        flow_lpm = np.concatenate([b[1] for b in flow]) * ri.LPM_PER_M3S
+        duty_t = np.concatenate([b[0] for b in duty])
+        duty_values = np.concatenate([b[1] for b in duty])
+        inside = (flow_t >= start - 0.5 / rate_hz) & (flow_t < start + (table.size - 0.5) / rate_hz)
+        order = np.argsort(flow_t[inside], kind="stable")
+        t, q = flow_t[inside][order], flow_lpm[inside][order]
+        gaps = int(np.count_nonzero(np.diff(t) > 1.5 / rate_hz))
+        if gaps or t.size < table.size:
+            raise IdentificationError(f"{table.size - t.size} of the programme's {table.size} flow samples "
+                                      f"lost ({gaps} gaps): the reader fell behind the pump")
+        t, u, q = trim_to_programme(t, held_values_at(t, duty_t, duty_values), q)
+        self.last_sample_s = float(flow_t.max())
+        result = fit_from_data(t, u, q, config, model.actuator, model.input_full_scale_counts, sensor)
+        return result, f"identified from {t.size} samples ({t.size / rate_hz:.1f} s of programme)"
+
+    @staticmethod
+    def _spin(executor: SingleThreadedExecutor, done: threading.Event) -> None:
+        while not done.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    def _wait(self, predicate, what: str, progress=None) -> None:
+        """Until predicate(); gives up after timeout_s without progress (a stopped pump)."""
+        last, marker = time.monotonic(), progress() if progress else None
+        while not predicate():
+            time.sleep(0.02)
+            if progress is not None and progress() != marker:
+                last, marker = time.monotonic(), progress()
+            if time.monotonic() - last > self.timeout_s:
+                raise IdentificationError(f"{what} within {self.timeout_s} s")
+
+
+def service_type():
+    """pulsatile_pump_interfaces/srv/Reidentify (std_srvs/Trigger where it is not built)."""
+    try:
+        from pulsatile_pump_interfaces.srv import Reidentify
+
+        return Reidentify
+    except ImportError:  # pragma: no cover - a workspace without the interfaces package
+        from std_srvs.srv import Trigger
+
+        return Trigger
+
+
+def serve(supervisor: Any, request: Any, response: Any) -> Any:
+    """The supervisor's `reidentify` service: identify, adopt, answer with the model."""
+    import yaml
+    from rclpy.parameter import Parameter
+
+    from ..core.yaml_io import unflatten
+    from .run_config import model_from_values, sensor_from_values
+
+    if float(getattr(request, "duration_s", 0.0)) != 0.0:
+        response.success = False
+        response.message = ("duration_s: only 0 (the configured programme, config/identification.yaml) "
+                            f"is allowed, got {request.duration_s}")
+        return response
+    values = supervisor.params.values
+    identification = GraphIdentification(supervisor)
+    try:
+        result, summary = identification.run(model_from_values(values), sensor_from_values(values),
+                                             supervisor.rate_hz)
+    except (IdentificationError, ValueError) as exc:
+        response.success, response.message = False, f"re-identification failed: {exc}"
+        supervisor.last_error = response.message
+        return response
+    # the programme's samples are not periods of the table: drop them and the period they cut
+    supervisor.ignore_flow_before_s = identification.last_sample_s
+    supervisor.forget_samples()
+    params = result.model.to_parameters("model.")
+    supervisor.rebuild_cold = True  # the programme ends with the pump standing: learn from rest
+    try:
+        # atomically: one change, one rebuild (set_parameters sets, and rebuilds, one by one)
+        result_all = supervisor.set_parameters_atomically([Parameter(k, value=v) for k, v in params.items()
+                                                          if k in supervisor.params.specs])
+    finally:
+        supervisor.rebuild_cold = False
+    if not result_all.successful:
+        response.success, response.message = False, f"identified model refused: {result_all.reason}"
+        return response
+    text = yaml.safe_dump({"/**": {"ros__parameters": unflatten(
+        {**params, "refinement.changes": f"re-identified on request: {summary}"})}}, sort_keys=False)
+    supervisor.model_pub.publish(String(data=text))
+    response.success = True
+    response.message = summary
+    if hasattr(response, "model_yaml"):
+        response.model_yaml = text
+    return response
