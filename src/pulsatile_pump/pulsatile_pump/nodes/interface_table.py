@@ -107,8 +107,8 @@ NODES = {
     },
     "run_to_run_supervisor": {
         "pub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.PERIOD_METRICS, ri.MODEL, ri.STATUS, "/diagnostics"],
-        "sub": [ri.FLOW, ri.PERIOD_START, ri.MODEL],
-        "srv": "",
+        "sub": [ri.FLOW, ri.PERIOD_START, ri.MODEL, "(during `reidentify`) `duty_applied`"],
+        "srv": "`reidentify` (pulsatile_pump_interfaces/srv/Reidentify; publishes `play_once_table`)",
     },
     "bag_recorder": {
         "pub": [ri.STATUS, ri.RECORDED, "/diagnostics"],

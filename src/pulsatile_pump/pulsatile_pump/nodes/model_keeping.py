@@ -27,9 +27,10 @@ from .common import ParamSpec
 
 SPECS = [
     ParamSpec("model_refinement.enabled", False,
-              "refine the model from the ILC's rig/model ratios while running and adopt it when the "
-              "likelihood-ratio test says the rig differs (docs/control.md: off by default, the "
-              "law's ratio estimates are not yet reliable enough)"),
+              "refine the model from the ILC's rig/model ratios and the mean flow while running, and "
+              "adopt it when the likelihood-ratio test says the rig differs (docs/control.md; off by "
+              "default: an adoption rebuilds the ILC in the update, 0.3-2 s here, longer than a "
+              "realtime rig waits)"),
     ParamSpec("model_refinement.significance", 1e-3,
               "false-adoption chance of the refinement's test per period", 1e-12, 0.5),
     ParamSpec("warm_start", True,

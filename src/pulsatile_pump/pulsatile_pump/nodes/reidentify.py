@@ -24,8 +24,6 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, String
 
 from .. import ros_interface as ri
-from ..cli.identify import held_values_at, trim_to_programme
-from ..core.identification import IdentificationConfig, IdentificationError, fit_from_data, programme_table
 from ..core.model import PumpModel
 from ..core.sensor import SensorDynamics
 
@@ -66,6 +64,12 @@ class GraphIdentification:
 
     def run(self, model: PumpModel, sensor: SensorDynamics, rate_hz: float) -> tuple[Any, str]:
         """(IdentificationResult, its summary); raises IdentificationError with the reason."""
+        # imported here: the identification stack (and cli.identify's figures) is not needed
+        # to start the supervisor, only to answer this service
+        from ..cli.identify import held_values_at, trim_to_programme
+        from ..core.identification import IdentificationConfig, fit_from_data, programme_table
+        from ..core.identification.errors import IdentificationError
+
         config = IdentificationConfig.load()
         programme, _segments = programme_table(config, rate_hz)
         # the pump is running the duty table: it stands still first, so the programme starts
@@ -136,6 +140,8 @@ class GraphIdentification:
 
     def _wait(self, predicate, what: str, progress=None) -> None:
         """Until predicate(); gives up after timeout_s without progress (a stopped pump)."""
+        from ..core.identification.errors import IdentificationError
+
         last, marker = time.monotonic(), progress() if progress else None
         while not predicate():
             time.sleep(0.02)
@@ -162,6 +168,7 @@ def serve(supervisor: Any, request: Any, response: Any) -> Any:
     import yaml
     from rclpy.parameter import Parameter
 
+    from ..core.identification.errors import IdentificationError
     from ..core.yaml_io import unflatten
     from .run_config import model_from_values, sensor_from_values
 

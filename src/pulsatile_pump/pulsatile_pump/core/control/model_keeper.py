@@ -25,6 +25,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import signal
 
 from ..errors import PumpConfigError
 from ..model import PumpModel
@@ -58,20 +59,39 @@ def _same_plant(a: PumpModel, b: PumpModel) -> bool:
     return a.numerator == b.numerator and a.denominator == b.denominator
 
 
+def periodic_state(model: PumpModel, rate_hz: float, duty: np.ndarray) -> np.ndarray:
+    """P's state at each boundary of `duty` played periodically (the realisation LiftedWiener uses:
+    tf2ss, ZOH), the dead band taken out as the ILC does."""
+    a, b, c, d = signal.tf2ss(model.numerator, model.denominator)
+    ad, bd, *_ = signal.cont2discrete((a, b, c, d), 1.0 / rate_hz, method="zoh")
+    counts = model.counts_from_duty(model.effective_duty(model.actuator.quantise(duty)))
+    state = np.zeros(ad.shape[0])
+    for value in counts:
+        state = ad @ state + bd[:, 0] * value
+    transition = np.linalg.matrix_power(ad, counts.size)
+    return np.linalg.solve(np.eye(ad.shape[0]) - transition, state)
+
+
 def transferred_state(old: IterativeLearningController, new: IterativeLearningController,
                       tables_in_flight: int) -> np.ndarray:
     """The plant state at the boundary where new's first table lands, in new's coordinates.
 
     tables_in_flight: old tables the rig plays before that boundary (0 right after an update
     with the rig waiting for it; 1 for a change during a period: the table being played).
+    Same plant: the old model's state, played on through the tables in flight (exact, the
+    realisation is the same). Another plant: the old state means nothing to it, so the rig is
+    taken to be in the periodic state of the last old table, on the new model (a model change
+    is adopted once learning has settled; mapping the old state by its free response instead
+    cost 2.5 % in the next period when the true plant was adopted).
     """
+    tables = list(old._committed)
+    if not _same_plant(old.model, new.model):
+        latest = tables[max(tables_in_flight - 1, 0)] if tables else old.coefficients
+        return periodic_state(new.model, new.rate_hz, old._duty_of(latest))
     state = old.start_state
-    for coefficients in list(old._committed)[:tables_in_flight]:
+    for coefficients in tables[:tables_in_flight]:
         state = old.lifted.next_state(state, old.model.actuator.quantise(old._duty_of(coefficients)))
-    rows = min(old.lifted.samples, new.lifted.samples)
-    free_old = old.lifted.free_response[:rows] @ state  # what the past does to the next period
-    mapped, *_ = np.linalg.lstsq(new.lifted.free_response[:rows], free_old, rcond=None)
-    return mapped
+    return state
 
 
 def warm_start(
