@@ -145,25 +145,11 @@ class ModelKeepingController:
 
     # -- the PeriodicController protocol, passed through ----------------------------------
 
-    @property
-    def model(self) -> PumpModel:
-        return self.inner.model
-
-    @property
-    def waveform(self) -> FourierWaveform:
-        return self.inner.waveform
-
-    @property
-    def reference_lpm(self) -> np.ndarray:
-        return self.inner.reference_lpm
-
-    @property
-    def rate_hz(self) -> float:
-        return self.inner.rate_hz
-
-    @property
-    def offset_duty(self) -> float:
-        return self.inner.offset_duty
+    def __getattr__(self, name: str) -> Any:
+        """model, waveform, reference_lpm, rate_hz, offset_duty, ...: the ILC's current ones."""
+        if name == "inner":  # not set yet (construction, copying): no recursion
+            raise AttributeError(name)
+        return getattr(self.inner, name)
 
     def table(self) -> np.ndarray:
         return self.inner.table()
