@@ -117,3 +117,26 @@ def test_a_heart_rate_change_keeps_the_plant():
     level = 1.15 * min(runs[False])
     first = {warm: next(k for k, e in enumerate(series) if e <= level) for warm, series in runs.items()}
     assert first[True] <= first[False], runs
+
+
+def test_after_a_load_step_the_kept_model_moves_to_the_rig():
+    """Learned on the default rig, then the gain drops 10 % and the resonance rises 10 %: the
+    keeper adopts a model whose gain is the rig's (from the mean flow) and learns on as well
+    as without it."""
+    from pulsatile_pump.core.control.scenarios import changed_rig
+
+    runs = {}
+    for refining in (False, True):
+        rig = SimulatedRig.load(config_file("sim_rig.yaml"))
+        build = _build(rig.config.sensor)
+        controller = ModelKeepingController(build(paper_model(), WAVEFORM), build, refining=refining)
+        run_closed_loop(rig, controller, 8)
+        stepped = moved_model(rig.plant, np.log([0.9, 1.0, 1.1, 1.0]))
+        results = run_closed_loop(changed_rig(rig, stepped), controller, 12)
+        runs[refining] = (controller, [r.error.mean_pct for r in results], stepped)
+    keeper, refined_errors, stepped = runs[True]
+    assert keeper.history, keeper.last_refinement.changes()
+    assert keeper.model.dc_gain == pytest.approx(stepped.dc_gain, rel=0.05)
+    assert "adopted" in keeper.history[0]["changes"] and keeper.state()["model_refinements"] >= 1
+    plain = runs[False][1]
+    assert np.mean(refined_errors[-4:]) <= 1.2 * np.mean(plain[-4:]) + 0.05, (refined_errors, plain)
