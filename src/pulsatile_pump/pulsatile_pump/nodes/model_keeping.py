@@ -52,7 +52,8 @@ class SupervisorModelKeeper:
             return fresh
         if values["warm_start"] and isinstance(previous, ModelKeepingController):
             self.configure(previous, values)
-            previous.retarget(fresh, tables_in_flight=1)  # the table being played lands first
+            # rebuilt right after a period's update: the rig plays the tables already sent first
+            previous.retarget(fresh, tables_in_flight=int(values.get("ilc.update_delay_periods", 0)))
             return previous
 
         def build(model, waveform, like=fresh):

@@ -85,6 +85,7 @@ class RunToRunSupervisor(Node):
         self.model_keeper = SupervisorModelKeeper()
         self._adopting = False
         self.rebuild_cold = False  # set by a re-identification (nodes/reidentify.py)
+        self._rebuild_after_period: set[str] = set()  # changes waiting for the period in progress
         self.ignore_flow_before_s = -np.inf
         self.table_sequence = 0
         self.offset_sequence = 0
@@ -178,9 +179,19 @@ class RunToRunSupervisor(Node):
         if changed <= KEEPER_PARAMETERS:
             self.model_keeper.configure(self.controller, self.params.values)
             return
+        if self._last_start is not None and not self.rebuild_cold and self.params["warm_start"]:
+            # the rig is playing periods with the old table: the one in progress is learned by
+            # the old controller, and the rebuilt one's first table goes out as that period's
+            # update (the next boundary, deterministically: a lockstep pump waits for exactly
+            # that update; sent at once it landed one boundary early or late by the scheduling)
+            self._rebuild_after_period |= changed
+            return
+        self._rebuild(changed, announce=True)
+
+    def _rebuild(self, changed: set[str], announce: bool) -> None:
         self._build_controller()
         self.get_logger().info(f"controller rebuilt after {sorted(changed)}: new table from the next period")
-        self._publish_opening(self.periods_done - 1)
+        self._publish_opening(self.periods_done - 1, announce)
 
     def _on_model(self, msg: String) -> None:
         if not self.params["follow_model_topic"]:
@@ -204,15 +215,17 @@ class RunToRunSupervisor(Node):
 
     # -- updates --------------------------------------------------------------------------------
 
-    def _publish_opening(self, period_index: int) -> None:
-        """First table (and offset) of a controller, announced under period_index."""
+    def _publish_opening(self, period_index: int, announce: bool = True) -> None:
+        """First table (and offset) of a controller, announced under period_index (or, with
+        announce False, by the metrics row of the period being scored)."""
         if self.offset_mode:
             self._publish_table(self.controller.feedforward_duty)
             self._publish_offset(self.controller.offset_duty)
         else:
             self._publish_table(self.controller.table())
             self._publish_offset(0.0)
-        self._publish_metrics({"period_index": float(period_index), "complete": 0.0})
+        if announce:
+            self._publish_metrics({"period_index": float(period_index), "complete": 0.0})
 
     def _publish_table(self, table: np.ndarray) -> None:
         self.table_sequence += 1
@@ -361,6 +374,9 @@ class RunToRunSupervisor(Node):
             self.skipped_periods += 1
             self.last_error = f"period {index} not learned from: {reasons}"
             self.get_logger().warning(self.last_error)
+        if self._rebuild_after_period:  # a change that waited for this period (see _reconfigure)
+            changed, self._rebuild_after_period = self._rebuild_after_period, set()
+            self._rebuild(changed, announce=False)
         row["offset_duty"] = float(getattr(self.controller, "offset_duty", 0.0))
         row["compute_ms"] = 1e3 * (time.perf_counter() - began)
         self.periods_done += 1
