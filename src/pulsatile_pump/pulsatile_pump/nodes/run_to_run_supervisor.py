@@ -34,6 +34,9 @@ from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
 from .diagnostics import DiagnosticsPublisher, Health
+from .model_keeping import PARAMETERS as KEEPER_PARAMETERS
+from .model_keeping import SPECS as KEEPER_SPECS
+from .model_keeping import SupervisorModelKeeper
 from .run_config import control_specs, make_controller, model_specs, waveform_specs
 
 SPECS = [
@@ -78,6 +81,12 @@ class RunToRunSupervisor(Node):
         self.offset_pub = self.create_publisher(Float64, ri.DUTY_OFFSET, ri.LATCHED_QOS)
         self.metrics_pub = self.create_publisher(Float64MultiArray, ri.PERIOD_METRICS, ri.STREAM_QOS)
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
+        self.model_pub = self.create_publisher(String, ri.MODEL, ri.LATCHED_QOS)  # refined models
+        self.model_keeper = SupervisorModelKeeper()
+        self._adopting = False
+        self.rebuild_cold = False  # set by a re-identification (nodes/reidentify.py)
+        self._rebuild_after_period: set[str] = set()  # changes waiting for the period in progress
+        self.ignore_flow_before_s = -np.inf
         self.table_sequence = 0
         self.offset_sequence = 0
         self.periods_done = 0
@@ -94,7 +103,7 @@ class RunToRunSupervisor(Node):
         self._pending: deque[tuple[int, float]] = deque()
         self.params = ParameterGuard(
             self,
-            SPECS + waveform_specs() + model_specs() + control_specs(),
+            SPECS + KEEPER_SPECS + waveform_specs() + model_specs() + control_specs(),
             validate=self._check,
             on_change=self._reconfigure,
         )
@@ -104,6 +113,10 @@ class RunToRunSupervisor(Node):
         self.create_subscription(String, ri.MODEL, self._on_model, ri.LATCHED_QOS)
         self.create_timer(1.0, self._publish_status)
         self.diagnostics = DiagnosticsPublisher(self, "learning", self._health)
+        from . import reidentify
+
+        self.create_service(reidentify.service_type(), reidentify.REIDENTIFY_SERVICE,
+                            lambda request, response: reidentify.serve(self, request, response))
         self._publish_opening(-1)
 
     # -- configuration --------------------------------------------------------------------
@@ -130,7 +143,9 @@ class RunToRunSupervisor(Node):
         return bool(np.array_equal(np.asarray(controller.table()), expected))
 
     def _build_controller(self) -> None:
-        self.controller = make_controller(self.params.values)
+        previous = None if self.rebuild_cold else getattr(self, "controller", None)
+        self.controller = self.model_keeper.controller(  # warm start from the last (model_keeping.py)
+            make_controller(self.params.values), previous, self.params.values)
         self.optimum: dict[str, float] = {}
         if self.params["report_optimum"]:
             self._start_optimum(self.controller)
@@ -159,11 +174,24 @@ class RunToRunSupervisor(Node):
         threading.Thread(target=compute, name="constrained_optimum", daemon=True).start()
 
     def _reconfigure(self, changed: set[str]) -> None:
-        if changed <= {"max_buffer_s", "follow_model_topic", "report_optimum"}:
+        if self._adopting or changed <= {"max_buffer_s", "follow_model_topic", "report_optimum"}:
             return
+        if changed <= KEEPER_PARAMETERS:
+            self.model_keeper.configure(self.controller, self.params.values)
+            return
+        if self._last_start is not None and not self.rebuild_cold and self.params["warm_start"]:
+            # the rig is playing periods with the old table: the one in progress is learned by
+            # the old controller, and the rebuilt one's first table goes out as that period's
+            # update (the next boundary, deterministically: a lockstep pump waits for exactly
+            # that update; sent at once it landed one boundary early or late by the scheduling)
+            self._rebuild_after_period |= changed
+            return
+        self._rebuild(changed, announce=True)
+
+    def _rebuild(self, changed: set[str], announce: bool) -> None:
         self._build_controller()
         self.get_logger().info(f"controller rebuilt after {sorted(changed)}: new table from the next period")
-        self._publish_opening(self.periods_done - 1)
+        self._publish_opening(self.periods_done - 1, announce)
 
     def _on_model(self, msg: String) -> None:
         if not self.params["follow_model_topic"]:
@@ -180,22 +208,24 @@ class RunToRunSupervisor(Node):
         if changes:
             from rclpy.parameter import Parameter
 
-            results = self.set_parameters([Parameter(k, value=v) for k, v in changes.items()])
-            refused = [r.reason for r in results if not r.successful]
-            if refused:
-                self.last_error = "model from topic refused: " + "; ".join(refused)
+            # atomically: one rebuild for the whole model, not one per parameter
+            result = self.set_parameters_atomically([Parameter(k, value=v) for k, v in changes.items()])
+            if not result.successful:
+                self.last_error = f"model from topic refused: {result.reason}"
 
     # -- updates --------------------------------------------------------------------------------
 
-    def _publish_opening(self, period_index: int) -> None:
-        """First table (and offset) of a controller, announced under period_index."""
+    def _publish_opening(self, period_index: int, announce: bool = True) -> None:
+        """First table (and offset) of a controller, announced under period_index (or, with
+        announce False, by the metrics row of the period being scored)."""
         if self.offset_mode:
             self._publish_table(self.controller.feedforward_duty)
             self._publish_offset(self.controller.offset_duty)
         else:
             self._publish_table(self.controller.table())
             self._publish_offset(0.0)
-        self._publish_metrics({"period_index": float(period_index), "complete": 0.0})
+        if announce:
+            self._publish_metrics({"period_index": float(period_index), "complete": 0.0})
 
     def _publish_table(self, table: np.ndarray) -> None:
         self.table_sequence += 1
@@ -216,6 +246,8 @@ class RunToRunSupervisor(Node):
 
     def _on_flow(self, msg: Float64MultiArray) -> None:
         t, flow = ri.unpack_samples(msg)
+        keep = t > self.ignore_flow_before_s  # a re-identification's programme is not a period
+        t, flow = t[keep], flow[keep]
         if t.size == 0:
             return
         self._times.append(t)
@@ -257,6 +289,12 @@ class RunToRunSupervisor(Node):
         self._times, self._flows = ([t[new]], [q[new]]) if np.any(new) else ([], [])
         self._newest_time = float(t[new].max()) if np.any(new) else -np.inf
         self._skip_next = True
+
+    def forget_samples(self) -> None:
+        """Drop the buffered flow and the periods announced (after a re-identification)."""
+        self._pending.clear()
+        self._times, self._flows = [], []
+        self._newest_time = -np.inf
 
     def _samples(self) -> tuple[np.ndarray, np.ndarray]:
         if len(self._times) > 1:
@@ -322,6 +360,7 @@ class RunToRunSupervisor(Node):
             row.update(period_error(measured_lpm, self.reference_lpm, self.rate_hz).as_dict())
             if period.ok:
                 table = self.controller.update(measured_lpm)
+                self._publish_refinement(index, start)
                 if self.offset_mode:
                     self._publish_offset(self.controller.offset_duty)
                 else:
@@ -335,10 +374,30 @@ class RunToRunSupervisor(Node):
             self.skipped_periods += 1
             self.last_error = f"period {index} not learned from: {reasons}"
             self.get_logger().warning(self.last_error)
+        if self._rebuild_after_period:  # a change that waited for this period (see _reconfigure)
+            changed, self._rebuild_after_period = self._rebuild_after_period, set()
+            self._rebuild(changed, announce=False)
         row["offset_duty"] = float(getattr(self.controller, "offset_duty", 0.0))
         row["compute_ms"] = 1e3 * (time.perf_counter() - began)
         self.periods_done += 1
         self._publish_metrics(row)
+
+    def _publish_refinement(self, index: int, start: float) -> None:
+        """A model the controller refined from this period: into the parameters and on `model`."""
+        text = self.model_keeper.new_refinement(self.controller, index, start)
+        if text is None:
+            return
+        from rclpy.parameter import Parameter
+
+        self._adopting = True  # the controller already runs on it: no rebuild
+        try:
+            values = self.controller.model.to_parameters("model.")
+            self.set_parameters_atomically([Parameter(k, value=v) for k, v in values.items()
+                                            if k in self.params.specs])
+        finally:
+            self._adopting = False
+        self.model_pub.publish(String(data=text))
+        self.get_logger().info(f"model refined after period {index}: {text.splitlines()[0]}")
 
     def _not_learned(self) -> None:
         """A played period the controller must not learn from: it still moves its plant state on.
