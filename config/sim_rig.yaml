@@ -33,3 +33,8 @@
       gain_drift_fraction: 0.0
       gain_drift_time_constant_s: 600.0
       seed: 0
+      # downstream load (core/windkessel.py): a mock loop at 0.9 l/min and about 100 mmHg,
+      # R C = 1.5 s; published as pressure/downstream (sensor_msgs/FluidPressure). The pump is a
+      # flow source here: the pressure does not act back on the flow.
+      windkessel_resistance_pa_s_per_m3: 8.9e8
+      windkessel_compliance_m3_per_pa: 1.7e-9

@@ -26,7 +26,36 @@ PARAMETERS = "parameters"
 """Optional String topic with the run's parameters as YAML (the recorder may also put them in
 the bag's metadata custom_data)."""
 
-TOPIC_TYPES: dict[str, str] = {
+INTERFACES = "pulsatile_pump_interfaces/msg/"
+FLOW_SAMPLES = INTERFACES + "FlowSamples"
+DUTY_SAMPLES = INTERFACES + "DutySamples"
+PERIOD_START_MSG = INTERFACES + "PeriodStart"
+DUTY_TABLE_MSG = INTERFACES + "DutyTable"
+PERIOD_METRICS_MSG = INTERFACES + "PeriodMetrics"
+CONTROLLER_STATE_MSG = INTERFACES + "ControllerState"
+FLUID_PRESSURE = "sensor_msgs/msg/FluidPressure"
+
+CONTROLLER_STATE = "controller_state"
+PRESSURE_PREFIX = "pressure"
+"""Pressure channels: `pressure/<channel>`, sensor_msgs/FluidPressure (Pa)."""
+
+TYPED_TOPIC_TYPES: dict[str, str] = {
+    FLOW: FLOW_SAMPLES,
+    PERIOD_START: PERIOD_START_MSG,
+    REFERENCE: FLOAT64_MULTI_ARRAY,
+    FEEDFORWARD_TABLE: DUTY_TABLE_MSG,
+    DUTY_TABLE: DUTY_TABLE_MSG,
+    DUTY_OFFSET: FLOAT64,
+    DUTY_APPLIED: DUTY_SAMPLES,
+    PERIOD_METRICS: PERIOD_METRICS_MSG,
+    CONTROLLER_STATE: CONTROLLER_STATE_MSG,
+    MODEL: STRING,
+    STATUS: STRING,
+    PARAMETERS: STRING,
+}
+"""Every topic the analysis understands, by its relative name, with its type as recorded now."""
+
+LEGACY_TOPIC_TYPES: dict[str, str] = {
     FLOW: FLOAT64_MULTI_ARRAY,
     PERIOD_START: FLOAT64_MULTI_ARRAY,
     REFERENCE: FLOAT64_MULTI_ARRAY,
@@ -39,7 +68,17 @@ TOPIC_TYPES: dict[str, str] = {
     STATUS: STRING,
     PARAMETERS: STRING,
 }
-"""Every topic the analysis understands, by its relative name, with its message type."""
+"""The same topics in the std_msgs layouts of the releases before the typed messages (bags
+recorded then, and bags/samples/): [time; value] x n sample blocks, labelled arrays."""
+
+TOPIC_TYPES = LEGACY_TOPIC_TYPES
+"""The layout sample bags are written in (analysis.sample_bags): today's older layout."""
+
+ACCEPTED_TYPES: dict[str, tuple[str, ...]] = {
+    name: tuple(dict.fromkeys(t for t in (TYPED_TOPIC_TYPES.get(name), LEGACY_TOPIC_TYPES.get(name)) if t))
+    for name in {**LEGACY_TOPIC_TYPES, **TYPED_TOPIC_TYPES}
+}
+"""Relative topic -> the types a bag may hold it in (typed first)."""
 
 PERIODIC_RUN_TOPICS = (FLOW, PERIOD_START, REFERENCE)
 """What a periodic run (paper mode, ILC) needs to be analysed."""

@@ -31,7 +31,9 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
 from rosbags.typesys import Stores, get_typestore
 
+from ..bag.interface_types import register_definition, register_interfaces
 from ..bag.mcap_bag import bag_files, bag_info_from_mcap
+from ..core.metrics import PERIOD_METRIC_FIELDS
 from ..core.model import PumpModel
 from ..core.yaml_io import flatten
 from . import bag_format as bf
@@ -82,6 +84,12 @@ class RunRecord:
     status: list[Stamped] = field(default_factory=list)
     parameters: dict[str, Any] = field(default_factory=dict)
     custom_data: dict[str, str] = field(default_factory=dict)
+    controller_states: list[Stamped] = field(default_factory=list)
+    pressure: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    """Pressure channel -> (rig time s, Pa): FluidPressure stamps mapped to the rig clock."""
+    rig_clock_epoch_ns: int | None = None
+    """ROS time (ns) of rig time 0: a typed flow block's header stamp less its rig_time_s;
+    None for a bag in the std_msgs layout (no ROS stamps in its messages)."""
     truncated: bool = False
     notes: list[str] = field(default_factory=list)
 
@@ -185,6 +193,8 @@ class _Source:
         self.counts = counts
         self.truncated = False
         self.notes: list[str] = []
+        self.definitions: dict[str, str] = {}
+        """Message type -> its ros2msg definition as the bag stores it (registered before decoding)."""
 
     def messages(self, wanted: set[str], progress: ProgressCallback | None) -> Iterator[_RawMessage]:
         raise NotImplementedError
@@ -201,6 +211,10 @@ class _AnyReaderSource(_Source):
         for c in self.reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         super().__init__(topics, counts)
+        for c in self.reader.connections:
+            definition = getattr(getattr(c, "msgdef", None), "data", None)
+            if isinstance(definition, str) and definition:
+                self.definitions[c.msgtype] = definition
 
     def messages(self, wanted: set[str], progress: ProgressCallback | None) -> Iterator[_RawMessage]:
         connections = [c for c in self.reader.connections if c.topic in wanted]
@@ -227,6 +241,7 @@ class _McapSource(_Source):
         topics: dict[str, str] = {}
         counts: dict[str, int] = {}
         spans: list[tuple[int, int]] = []
+        definitions: dict[str, str] = {}
         for path in files:
             with path.open("rb") as handle:
                 summary = make_reader(handle).get_summary()
@@ -237,9 +252,12 @@ class _McapSource(_Source):
             for channel in summary.channels.values():
                 schema = summary.schemas.get(channel.schema_id)
                 topics[channel.topic] = schema.name if schema is not None else ""
+                if schema is not None and schema.encoding == "ros2msg":
+                    definitions[schema.name] = schema.data.decode()
                 per_channel = summary.statistics.channel_message_counts if summary.statistics else {}
                 counts[channel.topic] = counts.get(channel.topic, 0) + per_channel.get(channel.id, 0)
         super().__init__(topics, counts)
+        self.definitions = definitions
         # split files follow one another in time: read them one after the other (one index in
         # memory); files that overlap (written by hand) are merged by log time
         self.sequential = all(a[1] <= b[0] for a, b in itertools.pairwise(spans))
@@ -301,6 +319,7 @@ class _SalvageSource(_Source):
         topics: dict[str, str] = {}
         counts: dict[str, int] = {}
         notes = [f"read record by record ({reason})"]
+        definitions: dict[str, str] = {}
         truncated = False
         for path in files:
             schemas: dict[int, str] = {}
@@ -312,6 +331,8 @@ class _SalvageSource(_Source):
                     for record in reader.records:
                         if isinstance(record, Schema):
                             schemas[record.id] = record.name
+                            if record.encoding == "ros2msg":
+                                definitions[record.name] = record.data.decode()
                         elif isinstance(record, Channel):
                             msgtype = schemas.get(record.schema_id, "")
                             channels[record.id] = (record.topic, msgtype)
@@ -328,6 +349,7 @@ class _SalvageSource(_Source):
                         f"{kept} messages of its complete chunks, up to byte {handle.tell()}"
                     )
         super().__init__(topics, counts)
+        self.definitions = definitions
         self.truncated = truncated
         self.notes = notes
         self._records.sort(key=lambda m: m.log_time_ns)
@@ -495,13 +517,20 @@ class RunStream:
     wanted: dict[str, str]
 
     def messages(self, progress: ProgressCallback | None = None) -> Iterator[tuple[str, int, Any]]:
-        typestore = get_typestore(Stores.ROS2_JAZZY)
+        typestore = register_interfaces(get_typestore(Stores.ROS2_JAZZY))
+        for msgtype, definition in self.source.definitions.items():
+            register_definition(typestore, msgtype, definition)
         counters: dict[str, int] = {}
         for raw in self.source.messages(set(self.wanted), progress):
             name = self.wanted[raw.topic]
             number = counters[name] = counters.get(name, 0) + 1
             if name in (bf.FLOW, bf.DUTY_APPLIED):
-                block = sample_block_from_cdr(raw.data)
+                if raw.msgtype == bf.FLOAT64_MULTI_ARRAY:
+                    block = sample_block_from_cdr(raw.data)
+                else:
+                    block, stamp_ns = typed_block_from_cdr(raw.data)
+                    if block is not None and name == bf.FLOW and self.record.rig_clock_epoch_ns is None:
+                        self.record.rig_clock_epoch_ns = stamp_ns - round(float(block[0][0]) * 1e9)
                 if block is not None:
                     flow = name == bf.FLOW
                     yield name, raw.log_time_ns, (block[0], block[1] * bf.LPM_PER_M3S) if flow else block
@@ -548,8 +577,50 @@ def sample_block_from_cdr(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     return values[:n], values[n:]
 
 
+def typed_block_from_cdr(data: bytes) -> tuple[tuple[np.ndarray, np.ndarray] | None, int]:
+    """((rig time s, value), header stamp ns) of a FlowSamples / DutySamples block from its
+    little-endian CDR bytes (Header, rig_time_s, sample_period_s, first_sample_index, float64[]),
+    read with struct and numpy as sample_block_from_cdr; (None, 0) sends it the generic way."""
+    try:
+        if data[:2] != b"\x00\x01":
+            return None, 0
+        base = 4
+        sec, nanosec, length = struct.unpack_from("<iII", data, base)
+        pos = base + 12 + length
+        pos += -(pos - base) % 8
+        rig_time_s, period_s, _first = struct.unpack_from("<ddQ", data, pos)
+        pos += 24
+        (count,) = struct.unpack_from("<I", data, pos)
+        pos += 4
+        pos += -(pos - base) % 8
+        if pos + 8 * count > len(data):
+            return None, 0
+        values = np.frombuffer(data, dtype="<f8", count=count, offset=pos)
+    except struct.error:
+        return None, 0
+    return (rig_time_s + np.arange(count) * period_s, values), sec * 10**9 + nanosec
+
+
+def _stamp_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+
+
+def _typed_metrics(msg: Any) -> dict[str, float]:
+    return {name: float(getattr(msg, name)) for name in PERIOD_METRIC_FIELDS}
+
+
 def _decode(name: str, msg: Any, number: int, stamp: int) -> Any:
-    """One message's value by the contract (RunStream.messages)."""
+    """One message's value by the contract (RunStream.messages), typed or in the std_msgs layout."""
+    if name.startswith(bf.PRESSURE_PREFIX + "/"):
+        return _stamp_ns(msg), float(msg.fluid_pressure)
+    if name == bf.CONTROLLER_STATE:
+        return {"controller": msg.controller, "update_mode": msg.update_mode,
+                "periods_done": msg.periods_done, "periods_learned": msg.periods_learned,
+                "periods_skipped": msg.periods_skipped, "offset_duty": msg.offset_duty,
+                **dict(zip(msg.detail_names, np.asarray(msg.detail_values, float).tolist(), strict=True)),
+                "model_match": int(msg.model_match), "model_advice": msg.model_advice}
+    if hasattr(msg, "header"):
+        return _decode_typed(name, msg, stamp)
     if name == bf.FLOW:
         t, q = _sample_block(msg, name, number)
         return t, q * bf.LPM_PER_M3S
@@ -581,6 +652,21 @@ def _decode(name: str, msg: Any, number: int, stamp: int) -> Any:
     return None
 
 
+def _decode_typed(name: str, msg: Any, stamp: int) -> Any:
+    """A pulsatile_pump_interfaces message's value, the same as its std_msgs layout's."""
+    if name in (bf.FLOW, bf.DUTY_APPLIED):
+        values = np.asarray(msg.flow_m3_per_s if name == bf.FLOW else msg.duty, dtype=float)
+        t = msg.rig_time_s + np.arange(values.size) * msg.sample_period_s
+        return (t, values * bf.LPM_PER_M3S) if name == bf.FLOW else (t, values)
+    if name == bf.PERIOD_START:
+        return PeriodStart(int(msg.period_index), float(msg.start_time_s), stamp)
+    if name in (bf.FEEDFORWARD_TABLE, bf.DUTY_TABLE):
+        return np.asarray(msg.duty, float).copy()
+    if name == bf.PERIOD_METRICS:
+        return _typed_metrics(msg)
+    return None
+
+
 def open_run(path: str | Path, namespace: str | None = None) -> RunStream:
     """Open a recorded run for reading; raises BagFormatError naming what is missing or malformed."""
     path = Path(path)
@@ -592,13 +678,18 @@ def open_run(path: str | Path, namespace: str | None = None) -> RunStream:
         )
     ns = _choose_namespace(source.topics, path, namespace)
     wanted: dict[str, str] = {}
+    pressure_prefix = "/" + "/".join(filter(None, [ns, bf.PRESSURE_PREFIX])) + "/"
     for topic, msgtype in source.topics.items():
-        topic_ns, name = _split_topic(topic)
-        if topic_ns != ns or name not in bf.TOPIC_TYPES:
+        if topic.startswith(pressure_prefix) and msgtype == bf.FLUID_PRESSURE:
+            wanted[topic] = f"{bf.PRESSURE_PREFIX}/{topic[len(pressure_prefix):]}"
             continue
-        if msgtype != bf.TOPIC_TYPES[name]:
+        topic_ns, name = _split_topic(topic)
+        if topic_ns != ns or name not in bf.ACCEPTED_TYPES:
+            continue
+        if msgtype not in bf.ACCEPTED_TYPES[name]:
             raise BagFormatError(
-                f"{path}: topic {topic} has type {msgtype}; the contract says {bf.TOPIC_TYPES[name]}"
+                f"{path}: topic {topic} has type {msgtype}; the contract says one of "
+                f"{bf.ACCEPTED_TYPES[name]}"
             )
         wanted[topic] = name
     present = set(wanted.values())
@@ -625,6 +716,7 @@ _SERIES = {
     bf.PERIOD_METRICS: "period_metrics",
     bf.MODEL: "models",
     bf.STATUS: "status",
+    bf.CONTROLLER_STATE: "controller_states",
 }
 """Topics kept as time series of stamped values in a RunRecord (attribute names)."""
 
@@ -641,8 +733,11 @@ def read_run(
         bf.FLOW: ([], []),
         bf.DUTY_APPLIED: ([], []),
     }
+    pressure: dict[str, list[tuple[int, float]]] = {}
     for name, stamp, value in stream.messages(progress):
-        if name in samples:
+        if name.startswith(bf.PRESSURE_PREFIX + "/"):
+            pressure.setdefault(name.split("/", 1)[1], []).append(value)
+        elif name in samples:
             samples[name][0].append(value[0])
             samples[name][1].append(value[1])
         elif name == bf.PERIOD_START:
@@ -654,6 +749,13 @@ def read_run(
     record.flow_t_s, record.flow_lpm = _concatenate(*samples[bf.FLOW])
     record.duty_t_s, record.duty = _concatenate(*samples[bf.DUTY_APPLIED])
     record.period_starts.sort(key=lambda p: (p.start_time_s, p.index))
+    epoch = record.rig_clock_epoch_ns
+    for channel, stamped in pressure.items():
+        stamps = np.array([s for s, _ in stamped], dtype=np.int64)
+        values = np.array([v for _, v in stamped], dtype=float)
+        # rig time of each stamp; a bag without typed flow has no mapping: stamps relative to its first
+        zero = epoch if epoch is not None else int(stamps[0])
+        record.pressure[channel] = _concatenate([(stamps - zero) / 1e9], [values])
     for key, value in stored.items():
         record.parameters.setdefault(key, value)
     if record.flow_t_s.size == 0:

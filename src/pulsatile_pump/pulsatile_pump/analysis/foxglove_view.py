@@ -22,6 +22,8 @@ FLOW_CHANNEL = "/pump/flow"
 DUTY_CHANNEL = "/pump/duty"
 METRICS_CHANNEL = "/pump/period_metrics"
 STATUS_CHANNEL = "/pump/status"
+PRESSURE_CHANNEL = "/pump/pressure"
+PA_PER_MMHG = 133.322387415
 
 _NUMBER = {"type": "number"}
 FLOW_SCHEMA = {
@@ -31,6 +33,15 @@ FLOW_SCHEMA = {
 DUTY_SCHEMA = {
     "type": "object",
     "properties": {"t_s": _NUMBER, "duty": _NUMBER, "duty_min": _NUMBER, "duty_max": _NUMBER},
+}
+PRESSURE_SCHEMA = {
+    "title": "pulsatile_pump pressure",
+    "type": "object",
+    "properties": {
+        "channel": {"type": "string", "description": "pressure channel (pressure/<channel>)"},
+        "pressure_pa": {"type": "number", "description": "pressure, Pa (sensor_msgs/FluidPressure)"},
+        "pressure_mmhg": {"type": "number", "description": "the same in mmHg"},
+    },
 }
 METRICS_SCHEMA = {
     "title": "pulsatile_pump period_metrics",
@@ -89,6 +100,7 @@ class FoxgloveView:
         self.duty = foxglove.Channel(DUTY_CHANNEL, schema=DUTY_SCHEMA, **kwargs)
         self.metrics = foxglove.Channel(METRICS_CHANNEL, schema=METRICS_SCHEMA, **kwargs)
         self.status_channel = foxglove.Channel(STATUS_CHANNEL, schema=STATUS_SCHEMA, **kwargs)
+        self.pressure_channel = foxglove.Channel(PRESSURE_CHANNEL, schema=PRESSURE_SCHEMA, **kwargs)
         self.reference_lpm: np.ndarray | None = None
         self.period_s: float | None = None
         self.period_start_s: float | None = None
@@ -150,6 +162,12 @@ class FoxgloveView:
         message = dict(values) if isinstance(values, Mapping) else {"text": str(values)}
         self.status_channel.log(json_safe(message), log_time=log_time_ns)
 
+    def pressure(self, channel: str, pressure_pa: float, log_time_ns: int | None = None) -> None:
+        """One (decimated) pressure value of a channel, Pa."""
+        message = {"channel": channel, "pressure_pa": float(pressure_pa),
+                   "pressure_mmhg": float(pressure_pa) / PA_PER_MMHG}
+        self.pressure_channel.log(json_safe(message), log_time=log_time_ns)
+
     # -- helpers -------------------------------------------------------------------------
 
     def _decimated(self, size: int, counter: str) -> np.ndarray:
@@ -200,6 +218,9 @@ def write_bag_view(record, path: str | Path, decimate: int = 10) -> Path:
         for begin in range(0, record.duty_t_s.size, block):
             t = record.duty_t_s[begin : begin + block]
             view.duty_block(t, record.duty[begin : begin + block], stamp(float(t[-1])))
+        for channel, (t_p, pa) in record.pressure.items():
+            for k in range(t_p.size):
+                view.pressure(channel, float(pa[k]), stamp(float(t_p[k])))
         for stamped in record.period_metrics:
             view.period_metrics(stamped.value, stamped.log_time_ns)
         for stamped in record.status:
@@ -255,13 +276,16 @@ def build_layout() -> Any:
         ],
     )
     instant = plot("Instantaneous error of the raw flow [%]", [_series(f"{FLOW_CHANNEL}.error_pct", "error")])
+    pressure = plot("Pressure [mmHg]", [_series(f"{PRESSURE_CHANNEL}.pressure_mmhg", "pressure", "#2060c0")])
     status = fl.RawMessagesPanel(title="Status", config=fl.RawMessagesConfig(topic_path=STATUS_CHANNEL))
     lower = fl.SplitContainer(
         direction="row",
         items=[
             fl.SplitItem(
                 content=fl.SplitContainer(
-                    direction="column", items=[fl.SplitItem(content=duty), fl.SplitItem(content=instant)]
+                    direction="column",
+                    items=[fl.SplitItem(content=duty), fl.SplitItem(content=instant),
+                           fl.SplitItem(content=pressure)],
                 )
             ),
             fl.SplitItem(

@@ -40,7 +40,9 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
 
-_TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+from .interface_types import register_interfaces
+
+_TYPESTORE = register_interfaces(get_typestore(Stores.ROS2_JAZZY))
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
 _ZERO = {"sec": 0, "nsec": 0}
 ROSBAG2_RECORD = "rosbag2"

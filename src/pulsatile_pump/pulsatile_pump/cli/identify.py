@@ -146,7 +146,6 @@ def collect_from_graph(
     """Play the programme once through a running graph; returns (t s, duty, flow l/min) per sample."""
     import rclpy
     from rclpy.node import Node
-    from std_msgs.msg import Float64MultiArray
 
     from .. import ros_interface as ri
 
@@ -156,11 +155,11 @@ def collect_from_graph(
     node = Node("identify", namespace=namespace or None)
     flow_blocks: list[tuple[np.ndarray, np.ndarray]] = []
     duty_blocks: list[tuple[np.ndarray, np.ndarray]] = []
-    node.create_subscription(Float64MultiArray, ri.FLOW, lambda m: flow_blocks.append(ri.unpack_samples(m)),
+    node.create_subscription(ri.FLOW_TYPE, ri.FLOW, lambda m: flow_blocks.append(ri.unpack_samples(m)),
                              ri.STREAM_QOS)
-    node.create_subscription(Float64MultiArray, ri.DUTY_APPLIED,
+    node.create_subscription(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED,
                              lambda m: duty_blocks.append(ri.unpack_samples(m)), ri.STREAM_QOS)
-    publisher = node.create_publisher(Float64MultiArray, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
+    publisher = node.create_publisher(ri.PLAY_ONCE_TABLE_TYPE, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
     try:
         deadline = time.monotonic() + timeout_s
         while publisher.get_subscription_count() == 0:
@@ -170,7 +169,7 @@ def collect_from_graph(
                     f"no pump on `{node.resolve_topic_name(ri.PLAY_ONCE_TABLE)}` within {timeout_s} s: "
                     f"start sim_pump or arduino_bridge (same ROS_DOMAIN_ID, namespace {namespace!r})"
                 )
-        publisher.publish(ri.pack_vector(table))
+        publisher.publish(ri.pack_table(table, 0, rate_hz, node.get_clock().now().to_msg()))
         watch = PlaybackWatch(table.size, rate_hz)
         step = -1
         last_data = time.monotonic()

@@ -314,7 +314,7 @@ class GraphMonitor:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from std_msgs.msg import Float64MultiArray, String
+        from std_msgs.msg import String
 
         from .. import ros_interface as ri
 
@@ -326,7 +326,8 @@ class GraphMonitor:
         self.status: dict[str, dict[str, Any]] = {}
         self._lock = threading.Condition()
         self._ri = ri
-        self.node.create_subscription(Float64MultiArray, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
+        self.node.create_subscription(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS, self._on_metrics,
+                                      ri.STREAM_QOS)
         self.node.create_subscription(String, ri.STATUS, self._on_status, ri.EVENT_QOS)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)

@@ -96,13 +96,14 @@ class ArduinoBridge(LifecycleNode):
         self._last_refusal = ""
         self.latched_stop = LatchedStop()  # latched by the stop service until resume
         self._closing = False
-        self.pub_period = self.create_publisher(Float64MultiArray, ri.PERIOD_START, ri.EVENT_QOS)
+        self.pub_period = self.create_publisher(ri.PERIOD_START_TYPE, ri.PERIOD_START, ri.EVENT_QOS)
+        self.rig_clock = ri.node_clock(self)  # firmware timer -> ROS (wall) time, anchored at a status
         self.pub_status = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
-        self.pub_applied = self.create_publisher(Float64MultiArray, ri.DUTY_APPLIED, ri.STREAM_QOS)
-        self.create_subscription(Float64MultiArray, ri.DUTY_TABLE, self._on_table, ri.LATCHED_QOS)
+        self.pub_applied = self.create_publisher(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED, ri.STREAM_QOS)
+        self.create_subscription(ri.DUTY_TABLE_TYPE, ri.DUTY_TABLE, self._on_table, ri.LATCHED_QOS)
         self.create_subscription(Float64, ri.DUTY_OFFSET, self._on_offset, ri.LATCHED_QOS)
         self.create_subscription(Float64, ri.DUTY_COMMAND, self._on_duty, ri.COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, ri.PLAY_ONCE_TABLE, self._on_once, ri.LATCHED_QOS)
+        self.create_subscription(ri.PLAY_ONCE_TABLE_TYPE, ri.PLAY_ONCE_TABLE, self._on_once, ri.LATCHED_QOS)
         self.create_service(Trigger, ri.STOP_SERVICE, self._on_stop)
         self.create_service(Trigger, ri.RESUME_SERVICE, self._on_resume)
         self.create_service(SetBool, "save_standalone", self._on_save)
@@ -313,10 +314,12 @@ class ArduinoBridge(LifecycleNode):
     # -- session callbacks (session thread) -----------------------------------------------
     def _emit_period(self, index: int, t_s: float, event: PeriodEvent) -> None:
         if self.params["publish_period_start"]:
-            self._publish(self.pub_period, ri.pack_period_start(index, t_s))
+            self._publish(self.pub_period, ri.pack_period_start(index, t_s, self.rig_clock, self.get_name()))
 
     def _emit_applied(self, status: Status, t_s: float) -> None:
-        self._publish(self.pub_applied, ri.pack_samples([t_s], [q15_to_duty(status.applied_q15)]))
+        applied = ri.pack_samples([t_s], [q15_to_duty(status.applied_q15)], self.rig_clock,
+                                  ri.DUTY_APPLIED_TYPE, self.get_name())
+        self._publish(self.pub_applied, applied)
 
     def _on_diag(self, kind: str, message: str) -> None:
         if self._closing or not self.context.ok():

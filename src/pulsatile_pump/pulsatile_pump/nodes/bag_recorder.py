@@ -33,28 +33,32 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from std_msgs.msg import Float64, Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, String
 
 from .. import ros_interface as ri
 from ..bag.mcap_bag import BagWriter, _version, default_bag_name, qos_profile_dict
 from ..core.paths import bags_dir
 from .common import ParameterGuard, ParamSpec, StartupError, run_node
 from .diagnostics import DiagnosticsPublisher, Health
+from .pressure_channels import pressure_topic
 
-TOPICS: dict[str, tuple[type, QoSProfile]] = {
-    ri.FLOW: (Float64MultiArray, ri.STREAM_QOS),
-    ri.DUTY_APPLIED: (Float64MultiArray, ri.STREAM_QOS),
-    ri.PERIOD_START: (Float64MultiArray, ri.EVENT_QOS),
-    ri.REFERENCE: (Float64MultiArray, ri.LATCHED_QOS),
-    ri.FEEDFORWARD_TABLE: (Float64MultiArray, ri.LATCHED_QOS),
-    ri.DUTY_TABLE: (Float64MultiArray, ri.LATCHED_QOS),
-    ri.DUTY_OFFSET: (Float64, ri.LATCHED_QOS),
-    ri.DUTY_COMMAND: (Float64, ri.COMMAND_QOS),
-    ri.PLAY_ONCE_TABLE: (Float64MultiArray, ri.LATCHED_QOS),
-    ri.PERIOD_METRICS: (Float64MultiArray, ri.STREAM_QOS),
-    ri.MODEL: (String, ri.LATCHED_QOS),
-    ri.STATUS: (String, ri.EVENT_QOS),
+TOPIC_QOS: dict[str, QoSProfile] = {
+    ri.FLOW: ri.STREAM_QOS,
+    ri.DUTY_APPLIED: ri.STREAM_QOS,
+    ri.PERIOD_START: ri.EVENT_QOS,
+    ri.REFERENCE: ri.LATCHED_QOS,
+    ri.FEEDFORWARD_TABLE: ri.LATCHED_QOS,
+    ri.DUTY_TABLE: ri.LATCHED_QOS,
+    ri.DUTY_OFFSET: ri.LATCHED_QOS,
+    ri.DUTY_COMMAND: ri.COMMAND_QOS,
+    ri.PLAY_ONCE_TABLE: ri.LATCHED_QOS,
+    ri.PERIOD_METRICS: ri.STREAM_QOS,
+    ri.CONTROLLER_STATE: ri.EVENT_QOS,
+    ri.MODEL: ri.LATCHED_QOS,
+    ri.STATUS: ri.EVENT_QOS,
 }
+TOPICS: dict[str, tuple[type, QoSProfile]] = {name: (ri.TOPIC_TYPES[name], qos)
+                                              for name, qos in TOPIC_QOS.items()}
 """Relative topic -> (type, QoS): every topic in docs/INTERFACE.md."""
 
 class RecordingFailed(StartupError):
@@ -70,6 +74,9 @@ SPECS = [
         "bag_path", "", "bag directory; empty = bags/run_<UTC time> (core.paths.bags_dir())", read_only=True
     ),
     ParamSpec("topics", list(TOPICS), "relative topics to record (subset of the contract)", read_only=True),
+    ParamSpec("pressure_channels", ["downstream"], "pressure channels to record, on pressure/<channel> "
+              "(sensor_msgs/FluidPressure; sim_pump's is downstream, flow_sensor's its pressure.names)",
+              read_only=True),
     ParamSpec("extra_topics", [""], "further std_msgs/Float64MultiArray topics to record (e.g. a lab's own "
               "sensor), reliable, deep queue", read_only=True),
     ParamSpec(
@@ -113,11 +120,6 @@ def _reader_qos(offered: QoSProfile, depth: int) -> QoSProfile:
     )
 
 
-def _type_name(msg_type: type) -> str:
-    module = msg_type.__module__.split(".")[0]
-    return f"{module}/msg/{msg_type.__name__}"
-
-
 class BagRecorder(Node):
     """Records the run (see module docstring)."""
 
@@ -152,6 +154,7 @@ class BagRecorder(Node):
         self.recorder_id = random.getrandbits(48)  # exact in a float64 on the wire
         self._written_until_s: float | None = None
         self._acked_until_s: float | None = None
+        self._last_log_ns = 0
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
         # only a recorder of `flow` acknowledges (a lockstep pump waits for every acknowledger)
         records_flow = ri.FLOW in self.params["topics"]
@@ -161,6 +164,8 @@ class BagRecorder(Node):
         for relative in self.params["topics"]:
             msg_type, qos = TOPICS[relative]
             self._subscribe(relative, msg_type, qos)
+        for channel in [c for c in self.params["pressure_channels"] if c]:
+            self._subscribe(pressure_topic(channel), ri.PRESSURE_TYPE, ri.STREAM_QOS)
         for relative in [t for t in self.params["extra_topics"] if t]:
             self._subscribe(relative, Float64MultiArray, ri.STREAM_QOS)
         self.fatal = ""
@@ -194,13 +199,13 @@ class BagRecorder(Node):
         own = self.get_subscriptions_info_by_topic(sub.topic_name)
         hashes = [str(e.topic_type_hash) for e in own]
         type_hash = next((h for h in hashes if h.startswith("RIHS01_")), "")
-        holder["info"] = self.writer.add_topic(sub.topic_name, _type_name(msg_type), offered, type_hash)
+        holder["info"] = self.writer.add_topic(sub.topic_name, ri.type_name(msg_type), offered, type_hash)
 
     def _record(self, info, relative: str, msg_type: type, data: bytes) -> None:
         if self.writer.closed or self.fatal:
             return
         try:
-            self.writer.write(info, self.get_clock().now().nanoseconds, data)
+            self.writer.write(info, self._log_time_ns(), data)
         except OSError as exc:
             self._fail(exc)
         if time.monotonic() - self._last_flush > self._flush_period_s:  # also when timers are late
@@ -210,6 +215,14 @@ class BagRecorder(Node):
             interval = float(self.params["ack_interval_s"])
             if self._acked_until_s is None or self._written_until_s - self._acked_until_s >= interval:
                 self._acknowledge()
+
+    def _log_time_ns(self) -> int:
+        """Bag time: the node's ROS clock (/clock on the simulated rig, which starts at the wall
+        time the run began), the wall clock while a /clock has not been heard (it reads 0), and
+        never back: the files stay in log-time order."""
+        now = self.get_clock().now().nanoseconds or time.time_ns()
+        self._last_log_ns = max(now, self._last_log_ns)
+        return self._last_log_ns
 
     def _acknowledge(self) -> None:
         """Tell a lockstep pump how far the flow is written (its back-pressure, module docstring)."""
@@ -223,7 +236,7 @@ class BagRecorder(Node):
             "flow_samples": float(self.flow_samples),
         }))
 
-    def _check_flow(self, msg: Float64MultiArray) -> None:
+    def _check_flow(self, msg: ri.FlowSamples) -> None:
         """Count samples and gaps on the sample clock (a gap = a step over 1.5 sample intervals)."""
         try:
             t, _ = ri.unpack_samples(msg)

@@ -223,8 +223,9 @@ class FlowSensor(LifecycleNode):
         self._sync_high = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.flow_pub = self.create_lifecycle_publisher(Float64MultiArray, ri.FLOW, ri.STREAM_QOS)
-        self.period_pub = self.create_lifecycle_publisher(Float64MultiArray, ri.PERIOD_START, ri.EVENT_QOS)
+        self.flow_pub = self.create_lifecycle_publisher(ri.FLOW_TYPE, ri.FLOW, ri.STREAM_QOS)
+        self.period_pub = self.create_lifecycle_publisher(ri.PERIOD_START_TYPE, ri.PERIOD_START, ri.EVENT_QOS)
+        self.rig_clock = ri.node_clock(self)  # DAQ clock -> ROS time, anchored at the first block's end
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
         self.create_timer(1.0, self._publish_status)
         self._rate_window = (time.monotonic(), 0)  # (wall s, samples) at the previous report
@@ -329,15 +330,20 @@ class FlowSensor(LifecycleNode):
                 volts, sync = block
                 self.samples = getattr(self.source, "first_sample", self.samples)  # after an overrun
                 times = (self.samples + np.arange(volts.size)) / rate  # the DAQ sample clock
+                self.rig_clock.anchor(float(times[-1]) + 1.0 / rate)  # ROS time of the block's end
                 flow_lpm = volts_to_lpm(volts, self.params["scale_lpm_per_volt"], self.params["offset_lpm"])
                 if sync is not None:
                     edges, self._sync_high = rising_edges(
                         sync, self.params["sync_threshold_volts"], self._sync_high
                     )
                     for edge in edges:
-                        self.period_pub.publish(ri.pack_period_start(self.periods, float(times[edge])))
+                        self.period_pub.publish(
+                            ri.pack_period_start(self.periods, float(times[edge]), self.rig_clock,
+                                                 self.get_name())
+                        )
                         self.periods += 1
-                self.flow_pub.publish(ri.pack_samples(times, flow_lpm / ri.LPM_PER_M3S))
+                self.flow_pub.publish(ri.pack_samples(times, flow_lpm / ri.LPM_PER_M3S, self.rig_clock,
+                                                      ri.FLOW_TYPE, self.get_name(), 1.0 / rate))
                 self.samples += volts.size
                 if time.monotonic() >= next_status:  # timers do not fire while this thread is busy
                     next_status = time.monotonic() + 1.0

@@ -17,13 +17,14 @@ import sys
 
 import numpy as np
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 
 from .. import ros_interface as ri
 from ..analysis.foxglove_view import FoxgloveView
 from ..core.errors import PumpConfigError
 from .common import ParameterGuard, ParamSpec, StartupError, run_node
 from .diagnostics import DiagnosticsPublisher, Health
+from .pressure_channels import pressure_topic
 from .subprotocol_front import SubprotocolFront
 
 SPECS = [
@@ -33,6 +34,8 @@ SPECS = [
     ParamSpec("port", 8765, "WebSocket port (0 = any free port)", 0, 65535, read_only=True),
     ParamSpec("decimate", 10, "send every n-th flow and duty sample (1 kHz / 10 = 100 Hz)", 1, 1000),
     ParamSpec("table_rate_hz", 1000.0, "table rate of `reference`, Hz", 1.0, 100000.0),
+    ParamSpec("pressure_channels", ["downstream"], "pressure channels to show (pressure/<channel>)",
+              read_only=True),
 ]
 
 
@@ -55,11 +58,16 @@ class FoxgloveBridgeLite(Node):
             raise StartupError(
                 f"cannot serve on {self.params['host']}:{self.params['port']}: {exc}"
             ) from None
-        self.create_subscription(Float64MultiArray, ri.FLOW, self._on_flow, ri.STREAM_QOS)
-        self.create_subscription(Float64MultiArray, ri.DUTY_APPLIED, self._on_duty, ri.STREAM_QOS)
-        self.create_subscription(Float64MultiArray, ri.PERIOD_START, self._on_period_start, ri.EVENT_QOS)
-        self.create_subscription(Float64MultiArray, ri.REFERENCE, self._on_reference, ri.LATCHED_QOS)
-        self.create_subscription(Float64MultiArray, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
+        self.create_subscription(ri.FLOW_TYPE, ri.FLOW, self._on_flow, ri.STREAM_QOS)
+        self.create_subscription(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED, self._on_duty, ri.STREAM_QOS)
+        self.create_subscription(ri.PERIOD_START_TYPE, ri.PERIOD_START, self._on_period_start, ri.EVENT_QOS)
+        self.create_subscription(ri.REFERENCE_TYPE, ri.REFERENCE, self._on_reference, ri.LATCHED_QOS)
+        self.create_subscription(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
+        for channel in [c for c in self.params["pressure_channels"] if c]:
+            self.create_subscription(ri.PRESSURE_TYPE, pressure_topic(channel),
+                                     lambda m, c=channel: self.view.pressure(c, m.fluid_pressure,
+                                                                             self._now_ns()),
+                                     ri.STREAM_QOS)
         self.create_subscription(String, ri.STATUS, self._on_status, ri.EVENT_QOS)
         self.diagnostics = DiagnosticsPublisher(
             self, "live view", lambda: Health({"host": self.params["host"], "port": self.port,
@@ -80,7 +88,7 @@ class FoxgloveBridgeLite(Node):
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _on_flow(self, msg: Float64MultiArray) -> None:
+    def _on_flow(self, msg) -> None:
         try:
             t, q = ri.unpack_samples(msg)
         except ValueError as exc:
@@ -88,26 +96,26 @@ class FoxgloveBridgeLite(Node):
             return
         self.view.flow_block(t, q * ri.LPM_PER_M3S, self._now_ns())
 
-    def _on_duty(self, msg: Float64MultiArray) -> None:
+    def _on_duty(self, msg) -> None:
         try:
             t, d = ri.unpack_samples(msg)
         except ValueError:
             return
         self.view.duty_block(t, d, self._now_ns())
 
-    def _on_period_start(self, msg: Float64MultiArray) -> None:
+    def _on_period_start(self, msg) -> None:
         try:
             _, start = ri.unpack_period_start(msg)
         except ValueError:
             return
         self.view.period_start(start)
 
-    def _on_reference(self, msg: Float64MultiArray) -> None:
+    def _on_reference(self, msg) -> None:
         reference = ri.unpack_vector(msg) * ri.LPM_PER_M3S
         if reference.size and np.all(np.isfinite(reference)):
             self.view.set_reference(reference, self.params["table_rate_hz"])
 
-    def _on_metrics(self, msg: Float64MultiArray) -> None:
+    def _on_metrics(self, msg) -> None:
         try:
             self.view.period_metrics(ri.unpack_labelled(msg), self._now_ns())
         except ValueError:

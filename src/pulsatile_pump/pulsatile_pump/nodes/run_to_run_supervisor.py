@@ -74,13 +74,16 @@ class RunToRunSupervisor(Node):
     def __init__(self) -> None:
         super().__init__("run_to_run_supervisor")
         self.get_logger().info(limit_blas_threads(1))  # steady update times (core/threads.py)
-        self.table_pub = self.create_publisher(Float64MultiArray, ri.DUTY_TABLE, ri.LATCHED_QOS)
+        self.table_pub = self.create_publisher(ri.DUTY_TABLE_TYPE, ri.DUTY_TABLE, ri.LATCHED_QOS)
         self.offset_pub = self.create_publisher(Float64, ri.DUTY_OFFSET, ri.LATCHED_QOS)
-        self.metrics_pub = self.create_publisher(Float64MultiArray, ri.PERIOD_METRICS, ri.STREAM_QOS)
+        self.metrics_pub = self.create_publisher(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS, ri.STREAM_QOS)
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
+        self.state_pub = self.create_publisher(ri.CONTROLLER_STATE_TYPE, ri.CONTROLLER_STATE, ri.EVENT_QOS)
+        self.rig_clock = ri.node_clock(self)  # follows the period starts' stamps
         self.table_sequence = 0
         self.offset_sequence = 0
         self.periods_done = 0
+        self.periods_learned = 0
         self.incomplete_periods = 0
         self.skipped_periods = 0
         self.clock_restarts = 0
@@ -99,8 +102,8 @@ class RunToRunSupervisor(Node):
             on_change=self._reconfigure,
         )
         self._build_controller()
-        self.create_subscription(Float64MultiArray, ri.FLOW, self._on_flow, ri.STREAM_QOS)
-        self.create_subscription(Float64MultiArray, ri.PERIOD_START, self._on_period_start, ri.EVENT_QOS)
+        self.create_subscription(ri.FLOW_TYPE, ri.FLOW, self._on_flow, ri.STREAM_QOS)
+        self.create_subscription(ri.PERIOD_START_TYPE, ri.PERIOD_START, self._on_period_start, ri.EVENT_QOS)
         self.create_subscription(String, ri.MODEL, self._on_model, ri.LATCHED_QOS)
         self.create_timer(1.0, self._publish_status)
         self.diagnostics = DiagnosticsPublisher(self, "learning", self._health)
@@ -199,7 +202,8 @@ class RunToRunSupervisor(Node):
 
     def _publish_table(self, table: np.ndarray) -> None:
         self.table_sequence += 1
-        self.table_pub.publish(ri.pack_table(np.asarray(table, dtype=float), self.table_sequence))
+        self.table_pub.publish(ri.pack_table(np.asarray(table, dtype=float), self.table_sequence,
+                                             self.rate_hz, self.get_clock().now().to_msg()))
 
     def _publish_offset(self, offset: float) -> None:
         self.offset_pub.publish(Float64(data=float(offset)))
@@ -210,7 +214,7 @@ class RunToRunSupervisor(Node):
         row.update(values)
         row["table_sequence"] = float(self.table_sequence)
         row["offset_sequence"] = float(self.offset_sequence)
-        self.metrics_pub.publish(ri.pack_labelled(row))
+        self.metrics_pub.publish(ri.pack_period_metrics(row, self.rig_clock))
 
     # -- cutting periods ------------------------------------------------------------------------
 
@@ -227,6 +231,7 @@ class RunToRunSupervisor(Node):
     def _on_period_start(self, msg: Float64MultiArray) -> None:
         try:
             index, start = ri.unpack_period_start(msg)
+            self.rig_clock.follow(msg.header.stamp, start)
         except ValueError as exc:
             self.last_error = str(exc)
             return
@@ -327,6 +332,7 @@ class RunToRunSupervisor(Node):
                 else:
                     self._publish_table(table)
                 row["learned"] = 1.0
+                self.periods_learned += 1
             else:
                 self._not_learned()
                 row["learned"] = 0.0
@@ -376,6 +382,12 @@ class RunToRunSupervisor(Node):
                 **self._controller_status(),
             )
         )
+        self.state_pub.publish(ri.controller_state_message({
+            "controller": self.params["controller"], "update_mode": "offset" if self.offset_mode else "table",
+            "periods_done": self.periods_done, "periods_learned": self.periods_learned,
+            "skipped_periods": self.skipped_periods, **self.optimum, **self.controller.state(),
+            "offset_duty": getattr(self.controller, "offset_duty", float("nan")),
+        }, self.get_clock().now().to_msg()))
 
     def _health(self) -> Health:
         """/diagnostics: what the controller has learned (its state()) and the periods it refused.

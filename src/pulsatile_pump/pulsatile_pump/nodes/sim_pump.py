@@ -35,7 +35,6 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -56,6 +55,7 @@ from .common import (
     specs_from_values,
 )
 from .diagnostics import DiagnosticsPublisher, Health
+from .pressure_channels import SimPressure
 
 SIM_ANALOG_TOPIC = "sim/analog"
 SYNC_HIGH_VOLTS = 5.0
@@ -168,9 +168,12 @@ class SimPump(Node):
         self.wall_start = time.monotonic()
         self.wall_end: float | None = None
 
-        self.flow_pub = self.create_publisher(Float64MultiArray, ri.FLOW, ri.STREAM_QOS)
-        self.duty_pub = self.create_publisher(Float64MultiArray, ri.DUTY_APPLIED, ri.STREAM_QOS)
-        self.period_pub = self.create_publisher(Float64MultiArray, ri.PERIOD_START, ri.EVENT_QOS)
+        self.flow_pub = self.create_publisher(ri.FLOW_TYPE, ri.FLOW, ri.STREAM_QOS)
+        self.duty_pub = self.create_publisher(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED, ri.STREAM_QOS)
+        self.period_pub = self.create_publisher(ri.PERIOD_START_TYPE, ri.PERIOD_START, ri.EVENT_QOS)
+        # the simulated clock starts at the wall time the run began: bags show the real date
+        self.rig_clock = ri.RigClock(time.time_ns, epoch_ns=time.time_ns())
+        self.pressure = SimPressure(self, self.rig_clock) if self.rig.config.windkessel is not None else None
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
         self.analog_pub = (
             self.create_publisher(Float64MultiArray, SIM_ANALOG_TOPIC, ri.STREAM_QOS)
@@ -180,11 +183,12 @@ class SimPump(Node):
         self.clock_pub = (
             self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.params["publish_clock"] else None
         )
-        self.create_subscription(Float64MultiArray, ri.DUTY_TABLE, self._on_table, ri.LATCHED_QOS)
+        self.create_subscription(ri.DUTY_TABLE_TYPE, ri.DUTY_TABLE, self._on_table, ri.LATCHED_QOS)
         self.create_subscription(Float64, ri.DUTY_OFFSET, self._on_offset, ri.LATCHED_QOS)
         self.create_subscription(Float64, ri.DUTY_COMMAND, self._on_command, ri.COMMAND_QOS)
-        self.create_subscription(Float64MultiArray, ri.PLAY_ONCE_TABLE, self._on_play_once, ri.LATCHED_QOS)
-        self.create_subscription(Float64MultiArray, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
+        self.create_subscription(ri.PLAY_ONCE_TABLE_TYPE, ri.PLAY_ONCE_TABLE, self._on_play_once,
+                                 ri.LATCHED_QOS)
+        self.create_subscription(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS, self._on_metrics, ri.STREAM_QOS)
         self.create_subscription(Float64MultiArray, ri.RECORDED, self._on_recorded, ri.EVENT_QOS)
         self.create_service(Trigger, ri.STOP_SERVICE, self._on_stop)
         self.create_service(Trigger, ri.RESUME_SERVICE, self._on_resume)
@@ -441,7 +445,8 @@ class SimPump(Node):
                     if starts:
                         self.period_index += 1
                         if self.params["publish_flow"]:
-                            self.period_pub.publish(ri.pack_period_start(self.period_index, self.rig.time_s))
+                            self.period_pub.publish(ri.pack_period_start(self.period_index, self.rig.time_s,
+                                                                           self.rig_clock, self.get_name()))
                     block = self.rig.run(duty)
                     self._flow_sums += (block.t_s.size, block.true_flow_lpm.sum(), block.flow_lpm.sum())
                     self.position += duty.size
@@ -463,13 +468,16 @@ class SimPump(Node):
     def _publish_block(self, block, starts_period: bool) -> None:
         t = block.t_s
         if self.params["publish_flow"]:
-            self.flow_pub.publish(ri.pack_samples(t, block.flow_lpm / ri.LPM_PER_M3S))
+            self.flow_pub.publish(ri.pack_samples(t, block.flow_lpm / ri.LPM_PER_M3S, self.rig_clock,
+                                                  ri.FLOW_TYPE, self.get_name(), 1.0 / self.rate_hz))
         if self.analog_pub is not None:
             self.analog_pub.publish(self._analog(block, starts_period))
-        self.duty_pub.publish(ri.pack_samples(t, block.duty_applied))
+        self.duty_pub.publish(ri.pack_samples(t, block.duty_applied, self.rig_clock, ri.DUTY_APPLIED_TYPE,
+                                              self.get_name(), 1.0 / self.rate_hz))
+        if self.pressure is not None and block.pressure_pa is not None:
+            self.pressure.publish(t, block.pressure_pa)
         if self.clock_pub is not None:
-            end_ns = round((t[-1] + 1.0 / self.rate_hz) * 1e9)
-            self.clock_pub.publish(Clock(clock=Time(sec=end_ns // 10**9, nanosec=end_ns % 10**9)))
+            self.clock_pub.publish(Clock(clock=self.rig_clock.stamp(t[-1] + 1.0 / self.rate_hz)))
 
     def _analog(self, block, starts_period: bool) -> Float64MultiArray:
         """What the DAQ would read: (time s, flow output V, sync pulse V) per sample."""

@@ -35,7 +35,8 @@ class TrajectoryGenerator(Node):
     def __init__(self) -> None:
         super().__init__("trajectory_generator")
         self.reference_pub = self.create_publisher(Float64MultiArray, ri.REFERENCE, ri.LATCHED_QOS)
-        self.feedforward_pub = self.create_publisher(Float64MultiArray, ri.FEEDFORWARD_TABLE, ri.LATCHED_QOS)
+        self.feedforward_pub = self.create_publisher(ri.FEEDFORWARD_TABLE_TYPE, ri.FEEDFORWARD_TABLE,
+                                                     ri.LATCHED_QOS)
         self.model_pub = self.create_publisher(String, ri.MODEL, ri.LATCHED_QOS)
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
         self.publications = 0
@@ -54,7 +55,8 @@ class TrajectoryGenerator(Node):
     def _publish(self, _changed: set[str]) -> None:
         reference_lpm, duty, model, waveform = feedforward_table(self.params.values)
         self.reference_pub.publish(ri.pack_vector(reference_lpm / ri.LPM_PER_M3S))
-        self.feedforward_pub.publish(ri.pack_vector(duty))
+        self.feedforward_pub.publish(ri.pack_table(duty, 0, self.params["table_rate_hz"],
+                                                   self.get_clock().now().to_msg()))
         self.model_pub.publish(String(data=model_yaml(self.params.values)))
         self.publications += 1
         negative = int(np.count_nonzero(duty < model.actuator.duty_min))

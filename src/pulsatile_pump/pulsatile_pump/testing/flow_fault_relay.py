@@ -19,7 +19,6 @@ import sys
 
 import numpy as np
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
 
 from .. import ros_interface as ri
 from ..nodes.common import ParameterGuard, ParamSpec, run_node
@@ -53,8 +52,10 @@ class FlowFaultRelay(Node):
         super().__init__("flow_fault_relay")
         self.params = ParameterGuard(self, SPECS)
         self.schedule = parse_schedule(list(self.params["schedule"]))
-        self.publisher = self.create_publisher(Float64MultiArray, ri.FLOW, ri.STREAM_QOS)
-        self.create_subscription(Float64MultiArray, "flow_in", self._on_flow, ri.STREAM_QOS)
+        self.publisher = self.create_publisher(ri.FLOW_TYPE, ri.FLOW, ri.STREAM_QOS)
+        self.create_subscription(ri.FLOW_TYPE, "flow_in", self._on_flow, ri.STREAM_QOS)
+        self.rig_clock = ri.node_clock(self)
+        self.sample_period_s = 0.0
         self._held: list[tuple[np.ndarray, np.ndarray]] = []
         self._held_period: int | None = None
         self.damaged_blocks = 0
@@ -63,8 +64,9 @@ class FlowFaultRelay(Node):
         return int(np.floor(t_s / float(self.params["period_s"]) + 1e-9))
 
     def _send(self, t: np.ndarray, q: np.ndarray) -> None:
-        if t.size:
-            self.publisher.publish(ri.pack_samples(t, q))
+        for run in ri.contiguous_runs(t, self.sample_period_s):  # a block with a gap goes out as blocks
+            self.publisher.publish(ri.pack_samples(t[run], q[run], self.rig_clock, ri.FLOW_TYPE,
+                                                   self.get_name(), self.sample_period_s))
 
     def _flush_held(self, newest_t: float, period: int) -> None:
         """Release held blocks: reversed once their period is over, or 1 s (sample time) late."""
@@ -80,8 +82,10 @@ class FlowFaultRelay(Node):
                 self._send(t, q)
             self._held = []
 
-    def _on_flow(self, msg: Float64MultiArray) -> None:
+    def _on_flow(self, msg) -> None:
         t, q = ri.unpack_samples(msg)
+        self.rig_clock.follow(msg.header.stamp, msg.rig_time_s)
+        self.sample_period_s = msg.sample_period_s
         if t.size == 0:
             return
         period = self._period_of(float(t[0]))
