@@ -36,5 +36,5 @@
       # downstream load (core/windkessel.py): a mock loop at 0.9 l/min and about 100 mmHg,
       # R C = 1.5 s; published as pressure/downstream (sensor_msgs/FluidPressure). The pump is a
       # flow source here: the pressure does not act back on the flow.
-      windkessel_resistance_pa_s_per_m3: 8.9e8
+      windkessel_resistance_pa_s_per_m3: 8.9e+8
       windkessel_compliance_m3_per_pa: 1.7e-9
