@@ -20,7 +20,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64, Float64MultiArray, String
+from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from pulsatile_pump import ros_interface as ri
@@ -89,18 +89,18 @@ class Probe:
         n.create_subscription(
             String, ri.STATUS, lambda m: self.status.append(json.loads(m.data)), ri.EVENT_QOS
         )
-        n.create_subscription(Float64MultiArray, ri.PERIOD_START,
+        n.create_subscription(ri.PERIOD_START_TYPE, ri.PERIOD_START,
                               lambda m: self.periods.append(ri.unpack_period_start(m)), ri.EVENT_QOS)
-        n.create_subscription(Float64MultiArray, ri.DUTY_APPLIED, self._on_applied, ri.STREAM_QOS)
-        self.pub_table = n.create_publisher(Float64MultiArray, ri.DUTY_TABLE, ri.LATCHED_QOS)
+        n.create_subscription(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED, self._on_applied, ri.STREAM_QOS)
+        self.pub_table = n.create_publisher(ri.DUTY_TABLE_TYPE, ri.DUTY_TABLE, ri.LATCHED_QOS)
         self.pub_offset = n.create_publisher(Float64, ri.DUTY_OFFSET, ri.LATCHED_QOS)
         self.pub_duty = n.create_publisher(Float64, ri.DUTY_COMMAND, ri.COMMAND_QOS)
-        self.pub_once = n.create_publisher(Float64MultiArray, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
+        self.pub_once = n.create_publisher(ri.PLAY_ONCE_TABLE_TYPE, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
         self.stop_client = n.create_client(Trigger, ri.STOP_SERVICE)
         self.lifecycle = n.create_client(ChangeState, "arduino_bridge/change_state")
         self.params = n.create_client(SetParameters, "arduino_bridge/set_parameters")
 
-    def _on_applied(self, msg: Float64MultiArray) -> None:
+    def _on_applied(self, msg) -> None:
         t, v = ri.unpack_samples(msg)
         self.applied.extend(zip(t.tolist(), v.tolist(), strict=True))
 

@@ -45,7 +45,7 @@ def test_bridge_handshake_playback_and_period_events(harness, probe, bridge_fact
     n = 250
     table = _table(n)
     probe.pub_offset.publish(Float64(data=0.05))
-    probe.pub_table.publish(ri.pack_vector(table))
+    probe.pub_table.publish(ri.pack_table(table))
     crc = table_crc(table_to_q15((table).tolist()))
     probe.spin_until(lambda: _playing(probe, crc), what="table playing")
     probe.spin_until(lambda: len(probe.periods) >= 5, what="five period_start events")
@@ -68,7 +68,7 @@ def test_bridge_lifecycle_deactivate_and_stop_service_give_duty_zero(harness, pr
     bridge_factory(harness.link)
     probe.spin_until(lambda: _connected(probe), what="bridge connected")
     table = _table(200)
-    probe.pub_table.publish(ri.pack_vector(table))
+    probe.pub_table.publish(ri.pack_table(table))
     crc = table_crc(table_to_q15(table.tolist()))
     probe.spin_until(lambda: _playing(probe, crc), what="table playing")
     assert probe.transition(Transition.TRANSITION_DEACTIVATE)
@@ -89,7 +89,7 @@ def test_bridge_restores_table_after_port_loss_and_firmware_reset(harness, probe
     bridge_factory(harness.link)
     probe.spin_until(lambda: _connected(probe), what="bridge connected")
     table = _table(300)
-    probe.pub_table.publish(ri.pack_vector(table))
+    probe.pub_table.publish(ri.pack_table(table))
     crc = table_crc(table_to_q15(table.tolist()))
     probe.spin_until(lambda: _playing(probe, crc), what="table playing")
     # USB unplugged: the harness dies, a new one (a fresh chip, duty 0, no table) appears.
@@ -143,9 +143,9 @@ def test_bridge_refuses_bad_parameters_and_tables(harness, probe, bridge_factory
     result = probe.set_parameter("heartbeat_timeout_s", 0.05)
     assert not result.successful and "heartbeat_period_s" in result.reason
     assert probe.set_parameter("duty_max", 0.8).successful
-    probe.pub_table.publish(ri.pack_vector([0.1, 0.2, 2.0]))
+    probe.pub_table.publish(ri.pack_table([0.1, 0.2, 2.0]))
     probe.spin_until(lambda: "sample 2" in probe.last().get("last_refusal", ""), what="bad table refused")
-    probe.pub_table.publish(ri.pack_vector(np.full(2000, 0.3)))
+    probe.pub_table.publish(ri.pack_table(np.full(2000, 0.3)))
     probe.spin_until(lambda: "at most 1024" in probe.last().get("last_refusal", ""), what="long table")
     assert probe.last()["device"]["mode"] == "STOP"
     probe.pub_duty.publish(Float64(data=0.95))  # above duty_max = 0.8: the firmware clamps
@@ -167,7 +167,7 @@ def test_bridge_play_once_and_save_standalone(harness, probe, bridge_factory) ->
     bridge = bridge_factory(harness.link)
     probe.spin_until(lambda: _connected(probe), what="bridge connected")
     once = np.linspace(0.2, 0.6, 120)
-    probe.pub_once.publish(ri.pack_vector(once))
+    probe.pub_once.publish(ri.pack_table(once))
     log = harness.wait_for(
         lambda lg: any(o.connected for o in lg.outs) and not lg.outs[-1].connected, 20, "play-once done"
     )
@@ -176,7 +176,7 @@ def test_bridge_play_once_and_save_standalone(harness, probe, bridge_factory) ->
     assert log.outs[-1].t_s - on[0].t_s == pytest.approx(0.120, abs=2e-3)
     # a periodic table, saved for stand-alone use through the service
     table = _table(200)
-    probe.pub_table.publish(ri.pack_vector(table))
+    probe.pub_table.publish(ri.pack_table(table))
     crc = table_crc(table_to_q15(table.tolist()))
     probe.spin_until(lambda: _playing(probe, crc), what="table playing")
     client = probe.node.create_client(SetBool, "save_standalone")
@@ -200,7 +200,7 @@ def test_bridge_survives_line_noise_and_reports_it(harness, probe, bridge_factor
         bridge_factory(proxy.link_path)
         probe.spin_until(lambda: _connected(probe), 30, what="bridge connected through the noise")
         table = _table(400)
-        probe.pub_table.publish(ri.pack_vector(table))
+        probe.pub_table.publish(ri.pack_table(table))
         crc = table_crc(table_to_q15(table.tolist()))
         probe.spin_until(lambda: _playing(probe, crc), 30, what="table playing despite the noise")
         probe.spin_for(2.0)
@@ -224,7 +224,7 @@ def test_bridge_table_rate_change_replays_table_at_new_rate(harness, probe, brid
     bridge_factory(harness.link)
     probe.spin_until(lambda: _connected(probe), what="bridge connected")
     table = _table(200)
-    probe.pub_table.publish(ri.pack_vector(table))
+    probe.pub_table.publish(ri.pack_table(table))
     crc = table_crc(table_to_q15(table.tolist()))
     probe.spin_until(lambda: _playing(probe, crc), what="table playing at 1 kHz")
     assert probe.set_parameter("table_rate_hz", 500.0).successful
@@ -257,13 +257,13 @@ def test_bridge_new_table_and_offset_take_effect_at_a_boundary(harness, probe, b
     bridge_factory(harness.link)
     probe.spin_until(lambda: _connected(probe), what="bridge connected")
     a = np.full(250, 0.2)
-    probe.pub_table.publish(ri.pack_vector(a))
+    probe.pub_table.publish(ri.pack_table(a))
     crc_a = table_crc(table_to_q15(a.tolist()))
     probe.spin_until(lambda: _playing(probe, crc_a), what="table A playing")
     probe.pub_offset.publish(Float64(data=0.1))
     probe.spin_until(lambda: abs(probe.last()["device"]["offset"] - 0.1) < 1e-4, what="offset applied")
     b = np.full(250, 0.5)
-    probe.pub_table.publish(ri.pack_vector(b))
+    probe.pub_table.publish(ri.pack_table(b))
     crc_b = table_crc(table_to_q15(b.tolist()))
     probe.spin_until(lambda: _playing(probe, crc_b), what="table B playing")
     log = harness.wait_sim(0.3)

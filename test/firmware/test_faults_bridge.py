@@ -54,7 +54,7 @@ def test_bridge_killed_during_playback_keeps_the_table_and_restart_rejoins(harne
     table = 0.35 + 0.2 * np.sin(2 * np.pi * np.arange(n) / n)
     bridge = bridge_factory(harness.link, heartbeat_timeout_s=0.5, heartbeat_period_s=0.1)
     probe.spin_until(lambda: _connected(probe), what="bridge connected")
-    probe.pub_table.publish(ri.pack_vector(table))
+    probe.pub_table.publish(ri.pack_table(table))
     crc = table_crc(table_to_q15(table.tolist()))
     probe.spin_until(lambda: _playing(probe, crc), what="table playing")
     bridge.proc.send_signal(signal.SIGKILL)

@@ -82,7 +82,7 @@ def _drive(probe, seconds: float, sent: list[tuple[int, float]], during=None) ->
         if step % 2 == 0:
             index = (step // 2) % len(TABLES)
             tables.add(index)
-            probe.pub_table.publish(ri.pack_vector(TABLES[index]))
+            probe.pub_table.publish(ri.pack_table(TABLES[index]))
         else:
             offset = OFFSETS[(step // 2) % len(OFFSETS)]
             offsets.add(offset)

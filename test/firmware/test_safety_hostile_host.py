@@ -35,7 +35,7 @@ def _flood(probe, rng, rounds: int) -> None:
         if k % 7 == 0:
             size = int(rng.choice([400, 5000]))
             table = rng.uniform(-1.0, 3.0, size) if k % 2 else rng.uniform(0.1, 0.55, size)
-            probe.pub_table.publish(ri.pack_vector(table))
+            probe.pub_table.publish(ri.pack_table(table))
         probe.spin_for(0.02)
 
 

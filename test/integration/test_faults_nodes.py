@@ -104,7 +104,6 @@ def test_trajectory_generator_killed_changes_nothing(tmp_path, ros_domain, monit
 
 
 def test_recorder_killed_bag_stays_readable_and_restart_records_on(tmp_path, ros_domain, monitor):
-    from std_msgs.msg import Float64MultiArray
 
     from pulsatile_pump import ros_interface as ri
 
@@ -113,7 +112,7 @@ def test_recorder_killed_bag_stays_readable_and_restart_records_on(tmp_path, ros
     def on_flow(msg):
         newest["t"] = float(ri.unpack_samples(msg)[0][-1])
 
-    monitor.node.create_subscription(Float64MultiArray, ri.FLOW, on_flow, ri.STREAM_QOS)
+    monitor.node.create_subscription(ri.FLOW_TYPE, ri.FLOW, on_flow, ri.STREAM_QOS)
     graph = _graph(tmp_path, "recorder", sim_pump={"max_speed": 1.0})  # paced like a real rig
     try:
         _start(graph, monitor)

@@ -40,7 +40,7 @@ time.sleep(0.5)
 start, sent = time.monotonic(), 0
 while sent < seconds * rate:
     t = (sent + np.arange(block)) / rate
-    pub.publish(ri.pack_samples(t, np.sin(t)))
+    pub.publish(ri.pack_legacy_samples(t, np.sin(t)))
     sent += block
     ahead = start + sent / rate - time.monotonic()
     if ahead > 0:

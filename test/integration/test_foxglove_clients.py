@@ -52,17 +52,22 @@ class RunPublisher:
 
     def __init__(self, probe):
         node = probe.node
-        self.flow = node.create_publisher(Float64MultiArray, ri.FLOW, ri.STREAM_QOS)
-        self.start = node.create_publisher(Float64MultiArray, ri.PERIOD_START, ri.EVENT_QOS)
-        self.metrics = node.create_publisher(Float64MultiArray, ri.PERIOD_METRICS, ri.STREAM_QOS)
+        self.flow = node.create_publisher(ri.FLOW_TYPE, ri.FLOW, ri.STREAM_QOS)
+        self.start = node.create_publisher(ri.PERIOD_START_TYPE, ri.PERIOD_START, ri.EVENT_QOS)
+        self.metrics = node.create_publisher(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS, ri.STREAM_QOS)
+        self.clock = ri.RigClock(time.time_ns)
         self.status = node.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
         reference = node.create_publisher(Float64MultiArray, ri.REFERENCE, ri.LATCHED_QOS)
         reference.publish(ri.pack_vector(np.full(100, 0.9) / ri.LPM_PER_M3S))
         self.sent_flow: dict[float, float] = {}
         self.block = 0
-        self.opening = {name: math.nan for name in PERIOD_METRIC_FIELDS} | {"period_index": -1.0}
-        self.scored = {name: float(k) + 0.25 for k, name in enumerate(PERIOD_METRIC_FIELDS)}
+        # the rows as PeriodMetrics carries them (counters whole, flags 0/1, NaN where none)
+        self.opening = self._typed({name: math.nan for name in PERIOD_METRIC_FIELDS} | {"period_index": -1.0})
+        self.scored = self._typed({name: float(k) + 0.25 for k, name in enumerate(PERIOD_METRIC_FIELDS)})
         self.state = {"node": "test_probe", "state": "running", "samples": 7, "last_error": ""}
+
+    def _typed(self, row: dict[str, float]) -> dict[str, float]:
+        return ri.unpack_labelled(ri.pack_period_metrics(row, self.clock))
 
     def tick(self) -> None:
         """One block of 10 samples at 100 Hz; a period start, metrics (an opening row, all NaN, and a
@@ -70,10 +75,11 @@ class RunPublisher:
         t = (self.block * 10 + np.arange(10)) / RATE_HZ
         q_lpm = 0.9 + 0.1 * np.sin(2 * np.pi * t)
         if self.block % 10 == 0:
-            self.start.publish(ri.pack_period_start(self.block // 10, float(t[0])))
-            self.metrics.publish(ri.pack_labelled(self.opening if self.block % 20 == 0 else self.scored))
+            self.start.publish(ri.pack_period_start(self.block // 10, float(t[0]), self.clock))
+            self.metrics.publish(ri.pack_period_metrics(self.opening if self.block % 20 == 0 else self.scored,
+                                                        self.clock))
             self.status.publish(ri.status_message(**self.state))
-        self.flow.publish(ri.pack_samples(t, q_lpm / ri.LPM_PER_M3S))
+        self.flow.publish(ri.pack_samples(t, q_lpm / ri.LPM_PER_M3S, self.clock))
         self.sent_flow.update(zip(np.round(t, 6).tolist(), q_lpm.tolist(), strict=True))
         self.block += 1
 

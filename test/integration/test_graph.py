@@ -7,6 +7,7 @@ run_closed_loop for the same seed and settings, and the bag must hold every flow
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,9 @@ def graph_run(ros_env, rclpy_context, tmp_path_factory):
 
     bag = tmp_path_factory.mktemp("graph") / "run"
     options = GraphOptions(periods=PERIODS, seed=SEED, bag_path=str(bag))
+    started_ns = time.time_ns()
     rows, graph = run(options, timeout_s=180.0, quiet=True)
+    graph.started_ns, graph.ended_ns = started_ns, time.time_ns()
     return rows, graph, bag
 
 
@@ -85,9 +88,8 @@ def _flow_times_rosbags(bag: Path) -> np.ndarray:
         connections = [c for c in reader.connections if c.topic == "/flow"]
         assert connections, [c.topic for c in reader.connections]
         for connection, _, raw in reader.messages(connections):
-            msg = reader.deserialize(raw, connection.msgtype)
-            n = msg.layout.dim[1].size
-            times.append(np.asarray(msg.data[:n]))
+            msg = reader.deserialize(raw, connection.msgtype)  # types from the bag's own definitions
+            times.append(msg.rig_time_s + np.arange(len(msg.flow_m3_per_s)) * msg.sample_period_s)
     return np.concatenate(times)
 
 
@@ -100,8 +102,7 @@ def _flow_times_mcap(bag: Path) -> np.ndarray:
     with (bag / meta["relative_file_paths"][0]).open("rb") as handle:
         reader = make_reader(handle, decoder_factories=[DecoderFactory()])
         for _, _, _, msg in reader.iter_decoded_messages(topics=["/flow"]):
-            n = msg.layout.dim[1].size
-            times.append(np.asarray(msg.data[:n]))
+            times.append(msg.rig_time_s + np.arange(len(msg.flow_m3_per_s)) * msg.sample_period_s)
     return np.concatenate(times)
 
 
@@ -301,3 +302,67 @@ def test_realtime_graph_with_ilc_plans_for_the_late_update(ros_env, rclpy_contex
     assert np.all(measured[3:] < 0.35), measured
     assert np.all(np.abs(measured[3:] - core[3:]) < 0.15), (measured, core)
     assert all(code == 0 for code in graph.exit_codes.values()), graph.exit_codes
+
+
+def _decoded(bag: Path, topics: list[str]) -> dict[str, list[tuple[int, object]]]:
+    """(log time ns, message) per topic, decoded by mcap_ros2 from the bag's own schemas."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    found: dict[str, list[tuple[int, object]]] = {t: [] for t in topics}
+    with (bag / meta["relative_file_paths"][0]).open("rb") as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        for _, channel, message, msg in reader.iter_decoded_messages(topics=topics):
+            found[channel.topic].append((message.log_time, msg))
+    return found
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 10**9 + stamp.nanosec
+
+
+def test_stamps_are_ros_time_from_the_wall_time_the_run_began(graph_run):
+    """Every header is the rig clock mapped to ROS time: one offset (epoch) for flow, duty,
+    period starts and metrics, the epoch within the run's wall time (a bag shows the real date),
+    stamps increasing, and the bag's log time (/clock) on the same mapping."""
+    _, graph, bag = graph_run
+    topics = ["/flow", "/duty_applied", "/period_start", "/period_metrics", "/pressure/downstream"]
+    found = _decoded(bag, topics)
+    flow = [m for _, m in found["/flow"]]
+    epoch_ns = _ns(flow[0].header.stamp) - round(flow[0].rig_time_s * 1e9)
+    assert graph.started_ns <= epoch_ns <= graph.ended_ns
+    assert flow[0].rig_time_s == 0.0 and flow[0].first_sample_index == 0
+    for name, rig_field in [("/flow", "rig_time_s"), ("/duty_applied", "rig_time_s"),
+                            ("/period_start", "start_time_s"), ("/period_metrics", "start_time_s")]:
+        messages = [m for _, m in found[name] if not (name == "/period_metrics" and m.period_index < 0)]
+        assert messages, name
+        offsets = [_ns(m.header.stamp) - round(getattr(m, rig_field) * 1e9) for m in messages]
+        assert max(abs(o - epoch_ns) for o in offsets) <= 1, name  # the same mapping, to rounding
+        assert np.all(np.diff([_ns(m.header.stamp) for m in messages]) > 0), f"{name}: stamps go back"
+    logged = np.array([log_ns for log_ns, _ in found["/flow"]])
+    stamps = np.array([_ns(m.header.stamp) for m in flow])
+    assert np.all(logged >= stamps) and logged[-1] <= graph.ended_ns  # bag time: /clock, same date
+    ends = stamps + np.array([round(len(m.flow_m3_per_s) * m.sample_period_s * 1e9) for m in flow])
+    assert np.all(np.abs(ends[:-1] - stamps[1:]) <= 1)  # block after block, no gap
+    metrics = [m for _, m in found["/period_metrics"] if m.period_index >= 0]
+    assert [m.period_index for m in metrics][:PERIODS] == list(range(PERIODS))
+    assert all(m.complete and m.samples == 1000 for m in metrics[:PERIODS])
+
+
+def test_windkessel_pressure_is_published_and_recorded(graph_run):
+    """pressure/downstream: FluidPressure at 100 Hz (means over 10 ms on the sample grid),
+    stamped at each window's centre on the flow's mapping, a physical waveform (Pa, positive,
+    rising from rest toward the mock loop's ~100 mmHg)."""
+    _, _, bag = graph_run
+    found = _decoded(bag, ["/flow", "/pressure/downstream"])
+    flow = found["/flow"][0][1]
+    epoch_ns = _ns(flow.header.stamp) - round(flow.rig_time_s * 1e9)
+    pressure = [m for _, m in found["/pressure/downstream"]]
+    assert len(pressure) >= PERIODS * 100 - 1
+    rig_s = np.array([(_ns(m.header.stamp) - epoch_ns) / 1e9 for m in pressure])
+    np.testing.assert_allclose(rig_s[:50], 0.0045 + np.arange(50) * 0.01, atol=2e-9)  # window centres
+    pa = np.array([m.fluid_pressure for m in pressure])
+    assert np.all(pa[1:] > 0) and np.all(np.isfinite(pa))
+    assert pa[-100:].mean() > pa[:100].mean()  # charging the compliance from rest (R C = 1.5 s)
+    assert pressure[0].header.frame_id == "sim_pump/downstream"

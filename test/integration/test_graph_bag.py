@@ -8,7 +8,6 @@ import time
 import numpy as np
 import pytest
 from pulsatile_pump.bag.mcap_bag import read_messages, recover
-from std_msgs.msg import Float64MultiArray
 
 from pulsatile_pump import ros_interface as ri
 
@@ -16,6 +15,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 ROS_DOMAIN_ID = 84
 BLOCK = 50
 RATE_HZ = 1000.0
+CLOCK = ri.RigClock(time.time_ns)
 
 
 def _publish_blocks(probe, publisher, count: int, start_block: int = 0) -> list[float]:
@@ -23,7 +23,7 @@ def _publish_blocks(probe, publisher, count: int, start_block: int = 0) -> list[
     sent = []
     for k in range(start_block, start_block + count):
         t = (k * BLOCK + np.arange(BLOCK)) / RATE_HZ
-        publisher.publish(ri.pack_samples(t, np.full(BLOCK, 1.5e-5)))
+        publisher.publish(ri.pack_samples(t, np.full(BLOCK, 1.5e-5), CLOCK, sample_period_s=1.0 / RATE_HZ))
         sent.append(time.monotonic())
         probe.spin_for(BLOCK / RATE_HZ)
     return sent
@@ -33,7 +33,7 @@ def _recorded_flow_times(bag) -> np.ndarray:
     from rclpy.serialization import deserialize_message
 
     times = [
-        ri.unpack_samples(deserialize_message(data, Float64MultiArray))[0]
+        ri.unpack_samples(deserialize_message(data, ri.FLOW_TYPE))[0]
         for _, _, data in read_messages(bag, "/flow")
     ]
     return np.concatenate(times) if times else np.zeros(0)
@@ -41,7 +41,7 @@ def _recorded_flow_times(bag) -> np.ndarray:
 
 def _start_recorder(ros_processes, probe, bag):
     proc = ros_processes.start("bag_recorder", ["-p", f"bag_path:={bag}", "-p", "flush_period_s:=0.25"])
-    publisher = probe.node.create_publisher(Float64MultiArray, ri.FLOW, ri.STREAM_QOS)
+    publisher = probe.node.create_publisher(ri.FLOW_TYPE, ri.FLOW, ri.STREAM_QOS)
     assert probe.spin_until(lambda: publisher.get_subscription_count() > 0, 60.0), ros_processes.log(
         "bag_recorder"
     )
@@ -56,7 +56,7 @@ def test_clean_stop_keeps_every_sample(ros_processes, probe, tmp_path):
     probe.spin_for(0.5)
     assert ros_processes.stop(proc, signal.SIGINT) == 0
     times = _recorded_flow_times(bag)
-    np.testing.assert_array_equal(times, np.arange(40 * BLOCK) / RATE_HZ)
+    np.testing.assert_allclose(times, np.arange(40 * BLOCK) / RATE_HZ, rtol=0, atol=1e-9)
     assert "0 gaps" in ros_processes.log("bag_recorder")
 
 
@@ -75,7 +75,7 @@ def test_sigkill_loses_at_most_the_last_second(ros_processes, probe, tmp_path):
     assert times.size >= must_have, (
         f"{times.size} samples kept, {must_have} sent more than 1 s before the kill"
     )
-    np.testing.assert_array_equal(times, np.arange(times.size) / RATE_HZ)  # in order, no hole
+    np.testing.assert_allclose(times, np.arange(times.size) / RATE_HZ, rtol=0, atol=1e-9)  # in order, no hole
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 

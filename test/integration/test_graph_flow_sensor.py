@@ -33,6 +33,18 @@ def test_daq_source_without_runtime_stops_with_install_hint(ros_processes):
     assert "Traceback" not in log, log
 
 
+def _analog_block(t, volts):
+    """A sim/analog message (sim_pump's DAQ wires): rows time s, flow V, sync V (0)."""
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    n = len(t)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="time_s,flow_volts,sync_volts", size=3, stride=3 * n),
+                      MultiArrayDimension(label="sample", size=n, stride=n)]
+    msg.data = [*map(float, t), *map(float, volts), *([0.0] * n)]
+    return msg
+
+
 def test_lifecycle_deactivate_stops_flow_and_activate_resumes(ros_processes, probe):
     from std_msgs.msg import Float64MultiArray
 
@@ -52,12 +64,10 @@ def test_lifecycle_deactivate_stops_flow_and_activate_resumes(ros_processes, pro
     )
     # inactive: analog blocks arriving are not published as flow
     flows: list = []
-    probe.node.create_subscription(Float64MultiArray, ri.FLOW, flows.append, ri.STREAM_QOS)
+    probe.node.create_subscription(ri.FLOW_TYPE, ri.FLOW, flows.append, ri.STREAM_QOS)
     analog = probe.node.create_publisher(Float64MultiArray, "sim/analog", ri.STREAM_QOS)
     assert probe.spin_until(lambda: analog.get_subscription_count() > 0, 20.0)
-    block = ri.pack_samples([0.0, 0.001], [1.0, 1.0])
-    block.layout.dim[0].size = 3
-    block.data = [0.0, 0.001, 1.0, 1.0, 0.0, 0.0]
+    block = _analog_block([0.0, 0.001], [1.0, 1.0])
     analog.publish(block)
     probe.spin_for(1.0)
     assert not flows
@@ -71,6 +81,7 @@ def test_lifecycle_deactivate_stops_flow_and_activate_resumes(ros_processes, pro
     assert probe.spin_until(lambda: flows, 10.0)
     t, q = ri.unpack_samples(flows[-1])
     assert list(t) == [0.0, 0.001]
+    assert flows[-1].sample_period_s == 0.001 and flows[-1].rig_time_s == 0.0
     assert q[0] * ri.LPM_PER_M3S == pytest.approx(1.0)  # scale 1 l/min per V, offset 0
 
 
@@ -114,7 +125,7 @@ def test_simulated_meter_applies_its_filter_and_delay_and_reports_them(ros_proce
     statuses: list = []
     flows: list = []
     probe.node.create_subscription(String, ri.STATUS, statuses.append, ri.EVENT_QOS)
-    probe.node.create_subscription(Float64MultiArray, ri.FLOW, flows.append, ri.STREAM_QOS)
+    probe.node.create_subscription(ri.FLOW_TYPE, ri.FLOW, flows.append, ri.STREAM_QOS)
     analog = probe.node.create_publisher(Float64MultiArray, "sim/analog", ri.STREAM_QOS)
     assert probe.spin_until(lambda: analog.get_subscription_count() > 0 and statuses, 30.0)
     status = json.loads(statuses[-1].data)
@@ -122,11 +133,7 @@ def test_simulated_meter_applies_its_filter_and_delay_and_reports_them(ros_proce
     n = 100
     t = np.arange(n) / 1000.0
     volts = np.where(np.arange(n) >= 20, 1.0, 0.0)  # a step of 1 l/min (scale 1 l/min per V)
-    block = Float64MultiArray()
-    block.layout.dim = ri.pack_samples(t, volts).layout.dim
-    block.layout.dim[0].size = 3
-    block.data = [*t, *volts, *np.zeros(n)]
-    analog.publish(block)
+    analog.publish(_analog_block(t, volts))
     assert probe.spin_until(lambda: flows, 10.0)
     _, q = ri.unpack_samples(flows[-1])
     expected = SensorLine(SensorDynamics(40.0, 2, 0.003), 1000.0, 0.0).run(volts)

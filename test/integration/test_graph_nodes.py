@@ -12,7 +12,7 @@ from pulsatile_pump.core.paths import config_file
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters, SetParametersAtomically
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from pulsatile_pump import ros_interface as ri
@@ -47,7 +47,8 @@ def test_trajectory_generator_refuses_bad_parameters_and_keeps_the_previous(ros_
     proc = ros_processes.start("trajectory_generator", ["--params-file", str(config_file("model.yaml"))])
     tables: list[np.ndarray] = []
     probe.node.create_subscription(
-        Float64MultiArray, ri.FEEDFORWARD_TABLE, lambda m: tables.append(ri.unpack_vector(m)), ri.LATCHED_QOS
+        ri.FEEDFORWARD_TABLE_TYPE, ri.FEEDFORWARD_TABLE, lambda m: tables.append(ri.unpack_vector(m)),
+        ri.LATCHED_QOS
     )
     assert probe.spin_until(lambda: tables, 60.0), ros_processes.log("trajectory_generator")
     first = tables[-1]
@@ -113,11 +114,11 @@ def test_sim_pump_stop_service_sets_duty_zero_at_once(ros_processes, probe):
     )
     blocks: list[tuple[float, np.ndarray]] = []
 
-    def on_duty(msg: Float64MultiArray) -> None:
+    def on_duty(msg) -> None:
         _, duty = ri.unpack_samples(msg)
         blocks.append((time.monotonic(), duty))
 
-    probe.node.create_subscription(Float64MultiArray, ri.DUTY_APPLIED, on_duty, ri.STREAM_QOS)
+    probe.node.create_subscription(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED, on_duty, ri.STREAM_QOS)
     command = probe.node.create_publisher(Float64, ri.DUTY_COMMAND, ri.COMMAND_QOS)
     assert probe.spin_until(lambda: blocks, 60.0), ros_processes.log("sim_pump")
     assert probe.spin_until(lambda: command.get_subscription_count() > 0, 10.0)
@@ -193,14 +194,14 @@ def test_lockstep_reports_a_missing_update_and_goes_on(ros_processes, probe):
     probe.node.create_subscription(
         String, ri.STATUS, lambda m: statuses.append(json.loads(m.data)), ri.EVENT_QOS
     )
-    silent = probe.node.create_publisher(Float64MultiArray, ri.PERIOD_METRICS, ri.STREAM_QOS)
-    table = probe.node.create_publisher(Float64MultiArray, ri.DUTY_TABLE, ri.LATCHED_QOS)
+    silent = probe.node.create_publisher(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS, ri.STREAM_QOS)
+    table = probe.node.create_publisher(ri.DUTY_TABLE_TYPE, ri.DUTY_TABLE, ri.LATCHED_QOS)
     offset = probe.node.create_publisher(Float64, ri.DUTY_OFFSET, ri.LATCHED_QOS)
     assert probe.spin_until(
         lambda: table.get_subscription_count() > 0 and silent.get_subscription_count() > 0, 60.0
     )
     offset.publish(Float64(data=0.0))
-    table.publish(ri.pack_vector(np.full(200, 0.4)))  # 0.2 s periods
+    table.publish(ri.pack_table(np.full(200, 0.4)))  # 0.2 s periods
     assert probe.spin_until(lambda: any(s.get("lockstep_timeouts", 0) >= 2 for s in statuses), 20.0), (
         statuses[-1:]
     )

@@ -221,8 +221,9 @@ def test_live_bridge_serves_flow_against_target_on_loopback(bridge, monkeypatch)
     rclpy.init(context=context, domain_id=DOMAIN_ID)
     try:
         node = rclpy.create_node("test_foxglove_publisher", context=context)
-        flow = node.create_publisher(Float64MultiArray, ri.FLOW, ri.STREAM_QOS)
-        start = node.create_publisher(Float64MultiArray, ri.PERIOD_START, ri.EVENT_QOS)
+        flow = node.create_publisher(ri.FLOW_TYPE, ri.FLOW, ri.STREAM_QOS)
+        start = node.create_publisher(ri.PERIOD_START_TYPE, ri.PERIOD_START, ri.EVENT_QOS)
+        clock = ri.RigClock(time.time_ns)
         reference = node.create_publisher(Float64MultiArray, ri.REFERENCE, ri.LATCHED_QOS)
         table = np.full(1000, 0.9 / ri.LPM_PER_M3S)
         t = np.arange(50) / 1000.0
@@ -232,8 +233,8 @@ def test_live_bridge_serves_flow_against_target_on_loopback(bridge, monkeypatch)
         client.sock.settimeout(0.5)
         while not received and time.monotonic() < deadline:
             reference.publish(ri.pack_vector(table))
-            start.publish(ri.pack_period_start(0, 0.0))
-            flow.publish(ri.pack_samples(t, q))
+            start.publish(ri.pack_period_start(0, 0.0, clock))
+            flow.publish(ri.pack_samples(t, q, clock))
             try:
                 while True:
                     opcode, payload = client.receive()

@@ -257,6 +257,26 @@ def unpack_samples(msg: Any) -> tuple[np.ndarray, np.ndarray]:
     return msg.rig_time_s + np.arange(values.size) * msg.sample_period_s, values
 
 
+def pack_legacy_samples(time_s: Sequence[float] | np.ndarray, values: Sequence[float] | np.ndarray
+                        ) -> Float64MultiArray:
+    """A block in the std_msgs layout of earlier releases: Float64MultiArray, dim[0] `field`
+    size 2 (row 0 time s, row 1 value), dim[1] `sample` size n. What the recorder's
+    extra_topics (a lab's own Float64MultiArray sensor) and bags recorded before the typed
+    messages hold; unpack_samples reads it."""
+    time_s = np.asarray(time_s, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if time_s.shape != values.shape or time_s.ndim != 1:
+        raise ValueError(f"sample block: time_s {time_s.shape} and values {values.shape} must be 1-D, equal")
+    n = time_s.size
+    msg = Float64MultiArray()
+    msg.layout.dim = [
+        MultiArrayDimension(label=SAMPLE_BLOCK_FIELDS, size=2, stride=2 * n),
+        MultiArrayDimension(label="sample", size=n, stride=n),
+    ]
+    msg.data = np.concatenate([time_s, values]).tolist()
+    return msg
+
+
 def _unpack_legacy_samples(msg: Float64MultiArray) -> tuple[np.ndarray, np.ndarray]:
     data = np.asarray(msg.data, dtype=float)
     if len(msg.layout.dim) != 2 or msg.layout.dim[0].size != 2:
