@@ -33,15 +33,18 @@ def test_daq_source_without_runtime_stops_with_install_hint(ros_processes):
     assert "Traceback" not in log, log
 
 
-def _analog_block(t, volts):
-    """A sim/analog message (sim_pump's DAQ wires): rows time s, flow V, sync V (0)."""
+def _analog_block(t, volts, *more_rows):
+    """A sim/analog message (sim_pump's DAQ wires): rows time s, flow V, sync V (0), then any
+    further inputs (pressure transducers' V)."""
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     n = len(t)
+    rows = [t, volts, np.zeros(n), *more_rows]
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label="time_s,flow_volts,sync_volts", size=3, stride=3 * n),
+    msg.layout.dim = [MultiArrayDimension(label="time_s,flow_volts,sync_volts", size=len(rows),
+                                          stride=len(rows) * n),
                       MultiArrayDimension(label="sample", size=n, stride=n)]
-    msg.data = [*map(float, t), *map(float, volts), *([0.0] * n)]
+    msg.data = np.concatenate([np.asarray(r, dtype=float) for r in rows]).tolist()
     return msg
 
 
@@ -139,3 +142,49 @@ def test_simulated_meter_applies_its_filter_and_delay_and_reports_them(ros_proce
     expected = SensorLine(SensorDynamics(40.0, 2, 0.003), 1000.0, 0.0).run(volts)
     np.testing.assert_allclose(q * ri.LPM_PER_M3S, expected, atol=1e-12)
     assert np.all(q[:23] == 0.0) and q[23] > 0.0  # 3 samples late, then the filter's rise
+
+
+def test_pressure_channels_calibrated_decimated_and_stamped_like_the_flow(ros_processes, probe):
+    """Two transducers (V -> Pa by their own calibration) come out on pressure/<name> as
+    FluidPressure at pressure.rate_hz: means over 10 ms windows of the sample grid, stamped at each
+    window's centre on the flow's rig-clock mapping."""
+    from std_msgs.msg import Float64MultiArray
+
+    from pulsatile_pump import ros_interface as ri
+
+    ros_processes.start("flow_sensor", [
+        "-p", "source:=sim", "-p", "pressure.channels:=['Dev1/ai2', 'Dev1/ai3']",
+        "-p", "pressure.names:=['inlet', 'outlet']", "-p", "pressure.pa_per_volt:=[1000.0, 2000.0]",
+        "-p", "pressure.offset_pa:=[100.0, -50.0]", "-p", "pressure.rate_hz:=100.0"])
+    flows: list = []
+    got: dict[str, list] = {"inlet": [], "outlet": []}
+    probe.node.create_subscription(ri.FLOW_TYPE, ri.FLOW, flows.append, ri.STREAM_QOS)
+    for name in got:
+        probe.node.create_subscription(ri.PRESSURE_TYPE, f"pressure/{name}", got[name].append, ri.STREAM_QOS)
+    analog = probe.node.create_publisher(Float64MultiArray, "sim/analog", ri.STREAM_QOS)
+    assert probe.spin_until(lambda: analog.get_subscription_count() > 0, 30.0), (
+        ros_processes.log("flow_sensor"))
+    n = 100
+    t = np.arange(n) / 1000.0
+    inlet_v, outlet_v = 0.01 * np.arange(n), np.full(n, 0.5)
+    analog.publish(_analog_block(t, np.ones(n), inlet_v, outlet_v))
+    assert probe.spin_until(lambda: flows and len(got["inlet"]) >= 9 and len(got["outlet"]) >= 9, 20.0), (
+        ros_processes.log("flow_sensor"))
+    epoch_ns = ri.ns_from_time(flows[0].header.stamp) - round(flows[0].rig_time_s * 1e9)
+    inlet = got["inlet"][:9]
+    np.testing.assert_allclose([m.fluid_pressure for m in inlet],
+                               1000.0 * inlet_v[:90].reshape(9, 10).mean(axis=1) + 100.0, rtol=1e-12)
+    centres = [(ri.ns_from_time(m.header.stamp) - epoch_ns) / 1e9 for m in inlet]
+    np.testing.assert_allclose(centres, 0.0045 + 0.01 * np.arange(9), atol=2e-9)
+    assert all(m.fluid_pressure == pytest.approx(950.0) for m in got["outlet"][:9])
+    assert inlet[0].header.frame_id == "flow_sensor/inlet"
+
+
+def test_pressure_channels_without_a_calibration_each_are_refused(ros_processes):
+    proc = ros_processes.start("flow_sensor", [
+        "-p", "source:=sim", "-p", "pressure.channels:=['Dev1/ai2', 'Dev1/ai3']",
+        "-p", "pressure.names:=['inlet', 'outlet']", "-p", "pressure.pa_per_volt:=[1000.0]",
+        "-p", "pressure.offset_pa:=[0.0, 0.0]"])
+    assert proc.wait(60) != 0
+    log = ros_processes.log("flow_sensor")
+    assert "pressure.pa_per_volt has 1 entries for 2 pressure.channels" in log, log

@@ -38,6 +38,7 @@ from .. import ros_interface as ri
 from ..core.sensor import MAX_SENSOR_DELAY_S, TRANSONIC_FILTER_SETTINGS_HZ, SensorDynamics, SensorLine
 from .common import ParameterGuard, ParamSpec, run_node
 from .diagnostics import DiagnosticsPublisher, Health
+from .pressure_channels import PRESSURE_SPECS, PressureInputs, check_pressure_specs, pressure_daq_channels
 
 NI_DAQMX_HELP = (
     "the NI-DAQmx driver runtime is not installed. Install NI-DAQmx (Linux: the ni-daqmx "
@@ -85,6 +86,7 @@ SPECS = [
               read_only=True),
     ParamSpec("sensor.simulate", False, "source sim: apply the filter and delay to sim/analog",
               read_only=True),
+    *PRESSURE_SPECS,
 ]
 
 
@@ -120,13 +122,15 @@ class DaqSource:
         from nidaqmx.stream_readers import AnalogMultiChannelReader
 
         self.block = int(params["block_size"])
-        self.channels = 2 if params["sync_channel"] else 1
+        self.with_sync = bool(params["sync_channel"])
+        pressure = pressure_daq_channels(params)
+        self.channels = 1 + self.with_sync + len(pressure)
         self.task = nidaqmx.Task()  # DaqNotFoundError without the runtime
         try:
             terminal = getattr(TerminalConfiguration, params["terminal_config"])
             for channel in [params["device_channel"]] + (
                 [params["sync_channel"]] if params["sync_channel"] else []
-            ):
+            ) + pressure:
                 self.task.ai_channels.add_ai_voltage_chan(
                     channel,
                     terminal_config=terminal,
@@ -146,10 +150,12 @@ class DaqSource:
     def start(self) -> None:
         self.task.start()
 
-    def read(self, stop: threading.Event) -> tuple[np.ndarray, np.ndarray | None] | None:
-        """The next block (blocks until the DAQ has it): (flow volts, sync volts or None)."""
+    def read(self, stop: threading.Event):
+        """The next block (blocks until the DAQ has it): (flow volts, sync volts or None,
+        pressure volts per channel)."""
         self.reader.read_many_sample(self.buffer, number_of_samples_per_channel=self.block, timeout=10.0)
-        return self.buffer[0].copy(), (self.buffer[1].copy() if self.channels == 2 else None)
+        sync = self.buffer[1].copy() if self.with_sync else None
+        return self.buffer[0].copy(), sync, self.buffer[1 + self.with_sync :].copy()
 
     def stop(self) -> None:
         self.task.stop()
@@ -175,7 +181,8 @@ class SimSource:
     def _on_block(self, msg: Float64MultiArray) -> None:
         data = np.asarray(msg.data, dtype=float)
         n = msg.layout.dim[1].size if len(msg.layout.dim) == 2 else 0
-        if n == 0 or data.size != 3 * n:
+        rows = msg.layout.dim[0].size if n else 0
+        if n == 0 or rows < 3 or data.size != rows * n:
             return
         with self.cond:
             if not self.running:
@@ -185,7 +192,7 @@ class SimSource:
                 if self.line is None:
                     self.line = SensorLine(self.sensor, float(self.node.params["sample_rate_hz"]), volts[0])
                 volts = self.line.run(volts)
-            self.queue.append((volts, data[2 * n :]))
+            self.queue.append((volts, data[2 * n : 3 * n], data[3 * n :].reshape(rows - 3, n)))
             self.cond.notify_all()
 
     def start(self) -> None:
@@ -226,6 +233,8 @@ class FlowSensor(LifecycleNode):
         self.flow_pub = self.create_lifecycle_publisher(ri.FLOW_TYPE, ri.FLOW, ri.STREAM_QOS)
         self.period_pub = self.create_lifecycle_publisher(ri.PERIOD_START_TYPE, ri.PERIOD_START, ri.EVENT_QOS)
         self.rig_clock = ri.node_clock(self)  # DAQ clock -> ROS time, anchored at the first block's end
+        self.pressure = PressureInputs(self, self.rig_clock, self.params.values) \
+            if pressure_daq_channels(self.params.values) else None
         self.status_pub = self.create_publisher(String, ri.STATUS, ri.EVENT_QOS)
         self.create_timer(1.0, self._publish_status)
         self._rate_window = (time.monotonic(), 0)  # (wall s, samples) at the previous report
@@ -246,6 +255,7 @@ class FlowSensor(LifecycleNode):
         if candidate["scale_lpm_per_volt"] == 0.0:
             raise ValueError("scale_lpm_per_volt = 0 is invalid: allowed a non-zero calibration")
         sensor_of(candidate).discrete_sos(candidate["sample_rate_hz"])  # a cutoff below the Nyquist rate
+        check_pressure_specs(candidate)
 
     # -- lifecycle ------------------------------------------------------------------------------
 
@@ -327,7 +337,7 @@ class FlowSensor(LifecycleNode):
                 block = self.source.read(self._stop)
                 if block is None:
                     continue
-                volts, sync = block
+                volts, sync, *more = block  # more: pressure volts per channel (DAQ, sim rows 3..)
                 self.samples = getattr(self.source, "first_sample", self.samples)  # after an overrun
                 times = (self.samples + np.arange(volts.size)) / rate  # the DAQ sample clock
                 self.rig_clock.anchor(float(times[-1]) + 1.0 / rate)  # ROS time of the block's end
@@ -344,6 +354,8 @@ class FlowSensor(LifecycleNode):
                         self.periods += 1
                 self.flow_pub.publish(ri.pack_samples(times, flow_lpm / ri.LPM_PER_M3S, self.rig_clock,
                                                       ri.FLOW_TYPE, self.get_name(), 1.0 / rate))
+                if more and self.pressure is not None:
+                    self.pressure.publish(times, more[0])
                 self.samples += volts.size
                 if time.monotonic() >= next_status:  # timers do not fire while this thread is busy
                     next_status = time.monotonic() + 1.0
