@@ -15,7 +15,7 @@ import heapq
 import itertools
 import json
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -446,6 +446,18 @@ def _labelled(msg: Any) -> dict[str, float]:
     return dict(zip(labels, values, strict=True))
 
 
+def pressure_series(
+    stamped: Iterable[tuple[int, float]], epoch_ns: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(rig time s, Pa) of (stamp ns, Pa) pressure messages: stamps through the flow's mapping
+    (RunRecord.rig_clock_epoch_ns); without one, seconds from the first stamp."""
+    pairs = list(stamped)
+    stamps = np.array([s for s, _ in pairs], dtype=np.int64)
+    values = np.array([v for _, v in pairs], dtype=float)
+    zero = epoch_ns if epoch_ns is not None else (int(stamps[0]) if stamps.size else 0)
+    return _concatenate([(stamps - zero) / 1e9], [values])
+
+
 def _concatenate(times: list[np.ndarray], values: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     if not times:
         return np.zeros(0), np.zeros(0)
@@ -749,13 +761,7 @@ def read_run(
     record.flow_t_s, record.flow_lpm = _concatenate(*samples[bf.FLOW])
     record.duty_t_s, record.duty = _concatenate(*samples[bf.DUTY_APPLIED])
     record.period_starts.sort(key=lambda p: (p.start_time_s, p.index))
-    epoch = record.rig_clock_epoch_ns
-    for channel, stamped in pressure.items():
-        stamps = np.array([s for s, _ in stamped], dtype=np.int64)
-        values = np.array([v for _, v in stamped], dtype=float)
-        # rig time of each stamp; a bag without typed flow has no mapping: stamps relative to its first
-        zero = epoch if epoch is not None else int(stamps[0])
-        record.pressure[channel] = _concatenate([(stamps - zero) / 1e9], [values])
+    record.pressure = {c: pressure_series(v, record.rig_clock_epoch_ns) for c, v in pressure.items()}
     for key, value in stored.items():
         record.parameters.setdefault(key, value)
     if record.flow_t_s.size == 0:

@@ -217,3 +217,23 @@ def step_response_fit(analysis: IdentificationAnalysis, path: Path) -> Path:
     ax.set_title("Step response (virtual flow)")
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
+
+
+PA_PER_MMHG = 133.322387415
+
+
+def pressure_periods(pressure: dict[str, tuple[np.ndarray, np.ndarray]], periods: list[Period],
+                     path: Path) -> Path:
+    """Each pressure channel (mmHg) over the last periods, time on the rig clock (s)."""
+    fig, ax = plt.subplots(figsize=SIZE)
+    start = periods[0].start_time_s
+    end = periods[-1].start_time_s + periods[-1].t_s[-1] + 1.0 / periods[-1].rate_hz
+    greys = ["k", TARGET_GREY, RAW_GREY]
+    for k, (channel, (t, pa)) in enumerate(sorted(pressure.items())):
+        inside = (t >= start) & (t < end)
+        ax.plot(t[inside], pa[inside] / PA_PER_MMHG, color=greys[k % len(greys)], lw=1.0, label=channel)
+    ax.set_xlabel("t [s] (rig clock)")
+    ax.set_ylabel("p [mmHg]")
+    ax.set_title(f"Pressure, periods {periods[0].index}..{periods[-1].index}")
+    ax.legend(loc="best", fontsize=8)
+    return _save(fig, path)

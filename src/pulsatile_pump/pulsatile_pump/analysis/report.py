@@ -137,6 +137,8 @@ def write_run_report(analysis: RunAnalysis, folder: Path, compare: RunAnalysis |
         figures.input_period(last, actuator.duty_min, actuator.duty_max, scale, folder / "input_period.png"),
         figures.error_per_period([(record.name, analysis)], folder / "error_per_period.png"),
     ]
+    if any(t.size for t, _ in record.pressure.values()):  # pressure channels in the bag
+        figs.append(figures.pressure_periods(record.pressure, analysis.periods, folder / "pressure.png"))
     csvs = [
         write_metrics_csv(analysis, folder / "period_metrics.csv"),
         write_period_csv(last, folder / "aligned_period.csv"),

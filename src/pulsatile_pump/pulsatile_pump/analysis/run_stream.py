@@ -21,7 +21,15 @@ import numpy as np
 
 from ..core.model import Actuator
 from . import bag_format as bf
-from .bag_reader import BagFormatError, PeriodStart, ProgressCallback, RunRecord, Stamped, open_run
+from .bag_reader import (
+    BagFormatError,
+    PeriodStart,
+    ProgressCallback,
+    RunRecord,
+    Stamped,
+    open_run,
+    pressure_series,
+)
 from .periods import (
     NO_MODEL_NOTE,
     InForce,
@@ -41,6 +49,9 @@ MAX_NOTES = 50
 RATE_SAMPLES = 200
 """Flow samples that fix the sample rate (the median step, as RunRecord.flow_rate_hz)."""
 
+
+PRESSURE_KEEP = 10_000
+"""Pressure messages kept per channel while streaming (100 s at 100 Hz): the report's last periods."""
 
 class _Samples:
     """Sample blocks since the oldest period not yet scored, sorted on demand."""
@@ -91,6 +102,7 @@ class RunStreamAnalysis:
         self.metrics = MetricsTable()
         self.periods: deque[Period] = deque(maxlen=keep_periods)
         self.live = LiveMatch()
+        self.pressure: dict[str, deque[tuple[int, float]]] = {}  # the newest PRESSURE_KEEP per channel
         self.notes: list[str] = []
         self.left_out = 0
         self.grid: PeriodGrid | None = None
@@ -128,6 +140,8 @@ class RunStreamAnalysis:
             self.statuses[str(node)] = Stamped(stamp, value)
         elif name == bf.PARAMETERS:
             self.record.parameters.update(value)
+        elif name.startswith(bf.PRESSURE_PREFIX + "/"):
+            self.pressure.setdefault(name.split("/", 1)[1], deque(maxlen=PRESSURE_KEEP)).append(value)
 
     def _close_snapshots(self) -> None:
         """Events recorded before the current stamp: what is in force at them is now known."""
@@ -234,6 +248,7 @@ class RunStreamAnalysis:
         record.flow_lpm = last.flow_lpm
         record.status = sorted(self.statuses.values(), key=lambda s: s.log_time_ns)
         record.period_starts = [PeriodStart(p.index, p.start_time_s, 0) for p in self.periods]
+        record.pressure = {c: pressure_series(v, record.rig_clock_epoch_ns) for c, v in self.pressure.items()}
         model = record.model()
         notes = list(self.notes) + ([NO_MODEL_NOTE] if model is None else [])
         return RunAnalysis(
