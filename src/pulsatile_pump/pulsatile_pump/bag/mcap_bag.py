@@ -52,7 +52,7 @@ ROS_DISTRO = "jazzy"
 
 def message_definition(msgtype: str) -> tuple[str, str]:
     """(ros2msg text with dependencies, RIHS01 hash) of e.g. 'std_msgs/msg/Float64MultiArray'."""
-    text, _ = _TYPESTORE.generate_msgdef(msgtype)
+    text, _ = _TYPESTORE.generate_msgdef(msgtype, ros_version=2)
     return text, _TYPESTORE.hash_rihs01(msgtype)
 
 
