@@ -20,63 +20,46 @@ QOS = {
     "diagnostics": "reliable, keep last 10, volatile",
 }
 
+def _type(topic: str) -> str:
+    """The topic's message type as ros_interface has it, e.g. pulsatile_pump_interfaces/FlowSamples."""
+    return ri.type_name(ri.TOPIC_TYPES[topic]).replace("/msg/", "/")
+
+
+PRESSURE = f"{ri.PRESSURE_PREFIX}/<channel>"
+
 TOPICS = [
     # topic, type, unit / layout, qos
-    (
-        ri.FLOW,
-        "std_msgs/Float64MultiArray",
-        "block [time_s; flow m³/s] × n samples, time on the sample clock",
-        "stream",
-    ),
-    (ri.PERIOD_START, "std_msgs/Float64MultiArray", "[period_index, start_time_s] on the rig clock", "event"),
-    (ri.REFERENCE, "std_msgs/Float64MultiArray", "target flow per table sample, m³/s", "latched"),
-    (
-        ri.FEEDFORWARD_TABLE,
-        "std_msgs/Float64MultiArray",
-        "unclipped feed-forward duty per table sample, fraction",
-        "latched",
-    ),
-    (
-        ri.DUTY_TABLE,
-        "std_msgs/Float64MultiArray",
-        "duty table from the next period boundary, fraction -1..1",
-        "latched",
-    ),
-    (
-        ri.DUTY_OFFSET,
-        "std_msgs/Float64",
-        "run-to-run offset added from the next boundary, duty fraction",
-        "latched",
-    ),
-    (ri.DUTY_COMMAND, "std_msgs/Float64", "direct duty (streaming mode), fraction", "command"),
-    (ri.PLAY_ONCE_TABLE, "std_msgs/Float64MultiArray", "duty table played once (1 kHz), fraction", "latched"),
-    (
-        ri.DUTY_APPLIED,
-        "std_msgs/Float64MultiArray",
-        "block [time_s; duty applied] (after limits, PWM steps)",
-        "stream",
-    ),
-    (
-        ri.PERIOD_METRICS,
-        "std_msgs/Float64MultiArray",
-        "labelled per-period metrics (% , s, l/min, duty, ms)",
-        "stream",
-    ),
-    (ri.MODEL, "std_msgs/String", "model.* as a ROS 2 parameters YAML", "latched"),
-    (ri.STATUS, "std_msgs/String", "JSON: node, state, counters, last_error", "event"),
-    (
-        ri.RECORDED,
-        "std_msgs/Float64MultiArray",
-        "labelled [recorder_id, sample_time_s, flow_samples]: flow written up to (lockstep back-pressure)",
-        "event",
-    ),
-    (
-        "sim/analog",
-        "std_msgs/Float64MultiArray",
-        "sim only: [time_s; sensor V; sync V] × n (DAQ wires)",
-        "stream",
-    ),
-    ("/clock", "rosgraph_msgs/Clock", "sim_pump's sample clock (lockstep), s", "clock"),
+    (ri.FLOW, _type(ri.FLOW), "header.stamp = first sample (ROS time), rig_time_s, sample_period_s, "
+     "first_sample_index, flow_m3_per_s[] (m³/s)", "stream"),
+    (ri.PERIOD_START, _type(ri.PERIOD_START), "header.stamp = period start (ROS time), period_index, "
+     "start_time_s (rig clock)", "event"),
+    (ri.REFERENCE, _type(ri.REFERENCE), "target flow per table sample, m³/s", "latched"),
+    (ri.FEEDFORWARD_TABLE, _type(ri.FEEDFORWARD_TABLE), "unclipped feed-forward duty per table sample "
+     "(duty[], fraction), sample_rate_hz, update_number 0", "latched"),
+    (ri.DUTY_TABLE, _type(ri.DUTY_TABLE), "duty table from the next period boundary (duty[], fraction "
+     "-1..1), sample_rate_hz, update_number N (lockstep handshake)", "latched"),
+    (ri.DUTY_OFFSET, _type(ri.DUTY_OFFSET), "run-to-run offset added from the next boundary, duty fraction",
+     "latched"),
+    (ri.DUTY_COMMAND, _type(ri.DUTY_COMMAND), "direct duty (streaming mode), fraction", "command"),
+    (ri.PLAY_ONCE_TABLE, _type(ri.PLAY_ONCE_TABLE), "duty table played once (identification), fraction",
+     "latched"),
+    (ri.DUTY_APPLIED, _type(ri.DUTY_APPLIED), "as `flow`, duty[] applied (after limits, PWM steps)",
+     "stream"),
+    (ri.PERIOD_METRICS, _type(ri.PERIOD_METRICS), "per-period metrics by name (%, s, l/min, duty, ms), "
+     "header.stamp = the period's start", "stream"),
+    (ri.CONTROLLER_STATE, _type(ri.CONTROLLER_STATE), "supervisor: controller, periods done/learned/skipped, "
+     "offset, the controller's state() by name, model match (1 Hz)", "event"),
+    (PRESSURE, "sensor_msgs/FluidPressure", "pressure, Pa, 100 Hz (10 ms means), stamped at each window's "
+     "centre; sim_pump `downstream` (windkessel), flow_sensor `pressure.names`", "stream"),
+    (ri.MODEL, _type(ri.MODEL), "model.* as a ROS 2 parameters YAML", "latched"),
+    (ri.STATUS, _type(ri.STATUS), "JSON: node, state, counters, last_error", "event"),
+    (ri.RECORDED, _type(ri.RECORDED),
+     "labelled [recorder_id, sample_time_s, flow_samples]: flow written up to (lockstep back-pressure)",
+     "event"),
+    ("sim/analog", "std_msgs/Float64MultiArray", "sim only: [time_s; sensor V; sync V; pressure V...] × n "
+     "(DAQ wires)", "stream"),
+    ("/clock", "rosgraph_msgs/Clock", "sim_pump's sample clock mapped to ROS time (starts at the wall time "
+     "the run began), s", "clock"),
     (
         "/diagnostics",
         "diagnostic_msgs/DiagnosticArray",
@@ -87,15 +70,15 @@ TOPICS = [
 
 NODES = {
     "sim_pump": {
-        "pub": [ri.FLOW, ri.PERIOD_START, ri.DUTY_APPLIED, ri.STATUS, "sim/analog", "/clock",
-                "/diagnostics"],
+        "pub": [ri.FLOW, ri.PERIOD_START, ri.DUTY_APPLIED, "pressure/downstream", ri.STATUS, "sim/analog",
+                "/clock", "/diagnostics"],
         "sub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.DUTY_COMMAND, ri.PLAY_ONCE_TABLE, ri.PERIOD_METRICS,
                 ri.RECORDED],
         "srv": "`stop` (std_srvs/Trigger): duty 0 from the next sample, playback stopped, latched; "
         "`resume` (std_srvs/Trigger): clears the latch",
     },
     "flow_sensor (lifecycle)": {
-        "pub": [ri.FLOW, ri.PERIOD_START, ri.STATUS, "/diagnostics"],
+        "pub": [ri.FLOW, ri.PERIOD_START, PRESSURE, ri.STATUS, "/diagnostics"],
         "sub": ["sim/analog (source sim)"],
         "srv": "lifecycle services (change_state, get_state, ...)",
     },
@@ -105,7 +88,8 @@ NODES = {
         "srv": "",
     },
     "run_to_run_supervisor": {
-        "pub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.PERIOD_METRICS, ri.STATUS, "/diagnostics"],
+        "pub": [ri.DUTY_TABLE, ri.DUTY_OFFSET, ri.PERIOD_METRICS, ri.CONTROLLER_STATE, ri.STATUS,
+                "/diagnostics"],
         "sub": [ri.FLOW, ri.PERIOD_START, ri.MODEL],
         "srv": "",
     },
