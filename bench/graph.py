@@ -42,12 +42,11 @@ def bag_flow(bag: Path) -> tuple[int, int, int, float]:
     import numpy as np
     from pulsatile_pump.bag.mcap_bag import read_messages
     from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Float64MultiArray
 
     from pulsatile_pump import ros_interface as ri
 
     times = [
-        ri.unpack_samples(deserialize_message(d, Float64MultiArray))[0]
+        ri.unpack_samples(deserialize_message(d, ri.FLOW_TYPE))[0]
         for _, _, d in read_messages(bag, "/flow")
     ]
     if not times:
@@ -122,7 +121,6 @@ def sigkill_loss(workdir: Path, seconds: float = 4.0, recorder: dict | None = No
     (default: `seconds` after the pump's first status)."""
     from pulsatile_pump.bag.mcap_bag import recover
     from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
-    from std_msgs.msg import Float64MultiArray
 
     from pulsatile_pump import ros_interface as ri
 
@@ -135,7 +133,7 @@ def sigkill_loss(workdir: Path, seconds: float = 4.0, recorder: dict | None = No
     def on_flow(msg) -> None:
         newest["t"] = float(ri.unpack_samples(msg)[0][-1])
 
-    monitor.node.create_subscription(Float64MultiArray, ri.FLOW, on_flow, ri.STREAM_QOS)
+    monitor.node.create_subscription(ri.FLOW_TYPE, ri.FLOW, on_flow, ri.STREAM_QOS)
     try:
         graph.start(lambda: monitor.wait_for_publishers(("period_metrics",), 60.0))
         monitor.wait_for_status("sim_pump", lambda s: True, 60.0)
@@ -157,7 +155,7 @@ def sigkill_loss(workdir: Path, seconds: float = 4.0, recorder: dict | None = No
 
     last = max(
         (
-            float(ri.unpack_samples(deserialize_message(d, Float64MultiArray))[0][-1])
+            float(ri.unpack_samples(deserialize_message(d, ri.FLOW_TYPE))[0][-1])
             for _, _, d in read_messages(bag, "/flow")
         ),
         default=float("nan"),

@@ -114,8 +114,10 @@ def recorded_flow_samples(bag: Path) -> tuple[int, int]:
         flow = [c for c in reader.connections if c.topic.endswith("/flow")]
         for connection, _, raw in reader.messages(connections=flow):
             msg = reader.deserialize(raw, connection.msgtype)
-            n = msg.layout.dim[1].size
-            t = np.asarray(msg.data[:n])
+            if hasattr(msg, "flow_m3_per_s"):  # FlowSamples (the std_msgs layout before it: [time; flow])
+                t = msg.rig_time_s + np.arange(len(msg.flow_m3_per_s)) * msg.sample_period_s
+            else:
+                t = np.asarray(msg.data[: msg.layout.dim[1].size])
             if last is not None and t.size and t[0] - last > 1.5e-3:
                 gaps += 1
             count += t.size

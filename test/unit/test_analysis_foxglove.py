@@ -23,7 +23,8 @@ from pulsatile_pump.core.paths import config_file, repo_root
 
 SAMPLES = (repo_root() or Path.cwd()) / "bags" / "samples"
 DOMAIN_ID = domain_id(75)
-SCHEMAS = {fv.FLOW_CHANNEL: fv.FLOW_SCHEMA, fv.DUTY_CHANNEL: fv.DUTY_SCHEMA}
+SCHEMAS = {fv.FLOW_CHANNEL: fv.FLOW_SCHEMA, fv.DUTY_CHANNEL: fv.DUTY_SCHEMA,
+           fv.PRESSURE_CHANNEL: fv.PRESSURE_SCHEMA}
 
 
 def _plotted_paths(node) -> list[str]:
@@ -252,3 +253,21 @@ def test_live_bridge_serves_flow_against_target_on_loopback(bridge, monkeypatch)
     assert k % 5 == 0 and first["flow_lpm"] == pytest.approx(0.8 + 0.001 * k)
     if "target_lpm" in first:
         assert first["target_lpm"] == pytest.approx(0.9)
+
+
+def test_bag_with_pressure_converts_to_the_pressure_channel(tmp_path):
+    """A recorded pressure channel (rig time, Pa) reaches the view's /pump/pressure in mmHg."""
+    bag = SAMPLES / "paper_mode"
+    if not bag.exists():
+        pytest.skip("bags/samples/paper_mode missing")
+    from mcap.reader import make_reader
+
+    record = read_run(bag)
+    t = np.arange(0.0045, 2.0, 0.01)
+    record.pressure = {"downstream": (t, np.full(t.size, 100.0 * fv.PA_PER_MMHG))}
+    out = fv.write_bag_view(record, tmp_path / "view.mcap")
+    with out.open("rb") as handle:
+        reader = make_reader(handle)
+        values = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[fv.PRESSURE_CHANNEL])]
+    assert len(values) == t.size
+    assert all(v["channel"] == "downstream" and v["pressure_mmhg"] == pytest.approx(100.0) for v in values)
