@@ -197,6 +197,15 @@ def node_clock(node) -> RigClock:
     return RigClock(lambda: node.get_clock().now().nanoseconds)
 
 
+def _stamped(msg_type: type, clock: RigClock, rig_time_s: float, frame_id: str,
+             now_rig_s: float | None = None) -> Any:
+    """A new message whose header is `rig_time_s` in ROS time (RigClock.stamp) and `frame_id`."""
+    msg = msg_type()
+    msg.header.stamp = clock.stamp(rig_time_s, now_rig_s)
+    msg.header.frame_id = frame_id
+    return msg
+
+
 # -- sample blocks -------------------------------------------------------------------------------
 
 
@@ -234,10 +243,8 @@ def pack_samples(
     time_s = np.asarray(time_s, dtype=float)
     values = np.asarray(values, dtype=float)
     period = _block_timing(time_s, values, sample_period_s)
-    msg = msg_type()
     first = float(time_s[0])
-    msg.header.stamp = clock.stamp(first, float(time_s[-1]) + period)
-    msg.header.frame_id = frame_id
+    msg = _stamped(msg_type, clock, first, frame_id, float(time_s[-1]) + period)
     msg.rig_time_s = first
     msg.sample_period_s = period
     msg.first_sample_index = max(round(first / period), 0) if period > 0 else 0
@@ -355,9 +362,7 @@ def table_number(msg: Any) -> int | None:
 def pack_period_start(period_index: int, start_time_s: float, clock: RigClock,
                       frame_id: str = "") -> PeriodStart:
     """A period start: index, start on the rig clock (s) and in ROS time (header.stamp)."""
-    msg = PeriodStart()
-    msg.header.stamp = clock.stamp(float(start_time_s))
-    msg.header.frame_id = frame_id
+    msg = _stamped(PeriodStart, clock, float(start_time_s), frame_id)
     msg.period_index = int(period_index)
     msg.start_time_s = float(start_time_s)
     return msg
@@ -447,9 +452,7 @@ def pack_pressure(time_s: float, pressure_pa: float, clock: RigClock, frame_id: 
     """One pressure value (Pa) at a rig time (s) as sensor_msgs/FluidPressure, stamped in ROS
     time. Pressure goes out decimated (core.decimation.BoxcarDecimator: one message per window,
     stamped at the window's centre), since FluidPressure holds one value."""
-    msg = FluidPressure()
-    msg.header.stamp = clock.stamp(float(time_s))
-    msg.header.frame_id = frame_id
+    msg = _stamped(FluidPressure, clock, float(time_s), frame_id)
     msg.fluid_pressure = float(pressure_pa)
     msg.variance = float(variance_pa2)
     return msg
