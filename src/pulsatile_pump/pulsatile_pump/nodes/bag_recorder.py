@@ -65,6 +65,9 @@ class RecordingFailed(StartupError):
     """Writing the bag failed (disk full): the node ends with this reason, exit code 2."""
 
 
+RIG_CLOCK_KEY = "pulsatile_pump.rig_clock_epoch_ns"
+"""custom_data: ROS time (ns) of rig time 0, from the first flow block (stamp - rig_time_s)."""
+
 DISK_WARN_S = 3600.0
 """/diagnostics warns when the disk fills within this time at the current write rate, s:
 an hour for someone to free space before recording stops."""
@@ -244,6 +247,10 @@ class BagRecorder(Node):
             return
         if t.size == 0:
             return
+        if RIG_CLOCK_KEY not in self.writer.custom_data and isinstance(msg, ri.FlowSamples):
+            # the rig clock's mapping to ROS time, also in metadata.yaml (every block carries it)
+            epoch = ri.ns_from_time(msg.header.stamp) - round(msg.rig_time_s * 1e9)
+            self.writer.custom_data[RIG_CLOCK_KEY] = str(epoch)
         self.flow_samples += t.size
         steps = np.diff(t)
         dt = float(np.median(steps)) if steps.size else None
