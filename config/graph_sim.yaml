@@ -44,6 +44,7 @@
 # sim/analog and flow_sensor (source sim) turns them into flow and period_start, as on the rig.
 /**/flow_sensor:
   ros__parameters:
+    use_sim_time: true        # its rig clock maps onto sim_pump's /clock (stamps on the run's date)
     source: sim
     sample_rate_hz: 1000.0
     block_size: 50
