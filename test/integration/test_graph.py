@@ -333,7 +333,7 @@ def test_stamps_are_ros_time_from_the_wall_time_the_run_began(graph_run):
     epoch_ns = _ns(flow[0].header.stamp) - round(flow[0].rig_time_s * 1e9)
     assert graph.started_ns <= epoch_ns <= graph.ended_ns
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert int(info["custom_data"]["pulsatile_pump.rig_clock_epoch_ns"]) == epoch_ns  # the mapping, in the bag
+    assert int(info["custom_data"]["pulsatile_pump.rig_clock_epoch_ns"]) == epoch_ns  # mapping in the bag
     assert flow[0].rig_time_s == 0.0 and flow[0].first_sample_index == 0
     for name, rig_field in [("/flow", "rig_time_s"), ("/duty_applied", "rig_time_s"),
                             ("/period_start", "start_time_s"), ("/period_metrics", "start_time_s")]:
