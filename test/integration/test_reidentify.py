@@ -32,7 +32,7 @@ def rig_plant() -> tuple[list[float], list[float]]:
 def test_reidentify_adopts_the_rig_model(ros_processes, probe):
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.core.yaml_io import flatten
-    from std_msgs.msg import Float64MultiArray, String
+    from std_msgs.msg import String
 
     from pulsatile_pump import ros_interface as ri
     from pulsatile_pump_interfaces.srv import Reidentify
@@ -40,7 +40,7 @@ def test_reidentify_adopts_the_rig_model(ros_processes, probe):
     numerator, denominator = rig_plant()
     metrics: list[dict] = []
     models: list[str] = []
-    probe.node.create_subscription(Float64MultiArray, ri.PERIOD_METRICS,
+    probe.node.create_subscription(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS,
                                    lambda m: metrics.append(ri.unpack_labelled(m)), ri.STREAM_QOS)
     probe.node.create_subscription(String, ri.MODEL, lambda m: models.append(m.data), ri.LATCHED_QOS)
     supervisor = ros_processes.start("run_to_run_supervisor", ["-p", "controller:=ilc",

@@ -46,7 +46,6 @@ def test_heart_rate_change_is_warm_started(ros_processes, probe, tmp_path):
     from rcl_interfaces.msg import Parameter as ParameterMsg
     from rcl_interfaces.msg import ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
-    from std_msgs.msg import Float64MultiArray
 
     from pulsatile_pump import ros_interface as ri
 
@@ -54,7 +53,7 @@ def test_heart_rate_change_is_warm_started(ros_processes, probe, tmp_path):
     waveforms = [base.scaled(period_s=60.0 / bpm) for bpm in (75.0, 90.0)]
     files = [w.to_yaml(tmp_path / f"fistula_{bpm}.yaml") for w, bpm in zip(waveforms, (75, 90), strict=True)]
     metrics: list[dict] = []
-    probe.node.create_subscription(Float64MultiArray, ri.PERIOD_METRICS,
+    probe.node.create_subscription(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS,
                                    lambda m: metrics.append(ri.unpack_labelled(m)), ri.STREAM_QOS)
     ros_processes.start("run_to_run_supervisor", ["-p", "controller:=ilc", "-p", "report_optimum:=false",
                                                   "-p", f"waveform_file:={files[0]}"])

@@ -40,7 +40,9 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
 
-_TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+from .interface_types import register_interfaces
+
+_TYPESTORE = register_interfaces(get_typestore(Stores.ROS2_JAZZY))
 _INFINITE = {"sec": 9223372036, "nsec": 854775807}
 _ZERO = {"sec": 0, "nsec": 0}
 ROSBAG2_RECORD = "rosbag2"
@@ -50,7 +52,7 @@ ROS_DISTRO = "jazzy"
 
 def message_definition(msgtype: str) -> tuple[str, str]:
     """(ros2msg text with dependencies, RIHS01 hash) of e.g. 'std_msgs/msg/Float64MultiArray'."""
-    text, _ = _TYPESTORE.generate_msgdef(msgtype)
+    text, _ = _TYPESTORE.generate_msgdef(msgtype, ros_version=2)
     return text, _TYPESTORE.hash_rihs01(msgtype)
 
 

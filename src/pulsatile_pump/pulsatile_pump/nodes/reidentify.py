@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import String
 
 from .. import ros_interface as ri
 from ..core.model import PumpModel
@@ -81,11 +81,11 @@ class GraphIdentification:
         duty: list[tuple[np.ndarray, np.ndarray]] = []
         deep = copy.copy(ri.STREAM_QOS)
         deep.depth = READER_DEPTH
-        node.create_subscription(Float64MultiArray, ri.FLOW,
+        node.create_subscription(ri.FLOW_TYPE, ri.FLOW,
                                  lambda m: flow.append(ri.unpack_samples(m)), deep)
-        node.create_subscription(Float64MultiArray, ri.DUTY_APPLIED,
+        node.create_subscription(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED,
                                  lambda m: duty.append(ri.unpack_samples(m)), deep)
-        publisher = node.create_publisher(Float64MultiArray, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
+        publisher = node.create_publisher(ri.PLAY_ONCE_TABLE_TYPE, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
         executor = SingleThreadedExecutor(context=self.parent.context)
         executor.add_node(node)
         done = threading.Event()
@@ -94,7 +94,7 @@ class GraphIdentification:
         try:
             self._wait(lambda: publisher.get_subscription_count() > 0 and node.count_publishers(ri.FLOW) > 0,
                        "no pump on play_once_table / flow")
-            publisher.publish(ri.pack_vector(table))
+            publisher.publish(ri.pack_table(table, 0, rate_hz, node.get_clock().now().to_msg()))
             played = model.actuator.quantise(table)
             window: list[float | None] = [None]
 
