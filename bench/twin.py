@@ -55,7 +55,7 @@ def twin_run(periods: int, ppm: float, seed: int, graph_file: str = "", label: s
         twin_args=["--firmware-clock-error-ppm", str(ppm), "--seed", str(seed)],
     )
     began = time.monotonic()
-    _, graph = run(options, timeout_s=120.0 + 3.0 * periods, quiet=True)
+    _, graph = run(options, timeout_s=300.0 + 10.0 * periods, quiet=True)  # a guard: firmware-timed
     result = analyse_run(work, ppm, label)
     result.update(graph_wall_s=time.monotonic() - began, exit_codes=graph.exit_codes)
     return result

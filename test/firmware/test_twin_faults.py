@@ -125,11 +125,10 @@ def test_faults_nothing_lost_pump_safe_learning_resumes(fault_run):
     truth = read_truth(graph.twin_dir / "truth.f64")
     record = read_run(str(graph.bag_path))
     bag_index = np.rint(record.flow_t_s * 1000.0).astype(np.int64)
-    # from the bag's first flow sample on: the first ~1.4 s the DAQ delivers before the recorder
-    # has matched flow_sensor's publisher are not in the bag (a start-up order left open in
-    # issue 13, docs/twin.md); every sample after that, faults included, must be
+    # every sample the DAQ delivered, from its first (flow_sensor starts the DAQ once the
+    # recorder's reader is matched), faults included
     delivered = np.unique(truth["daq_index"].astype(np.int64))
-    lost_in_graph = np.setdiff1d(delivered[delivered >= bag_index.min()], bag_index)
+    lost_in_graph = np.setdiff1d(delivered, bag_index)
     log = parse_log(graph.twin_dir / "harness-1.log")
     by_index = {int(r["period_index"]): r for r in rows}
     failures = []
@@ -155,15 +154,9 @@ def test_faults_nothing_lost_pump_safe_learning_resumes(fault_run):
               f"recovered yes (worst mean {worst:.2f} % from {RECOVERY_PERIODS + 1} periods on), "
               f"data lost {lost_in_graph.size}, time to safe state {safe}")
         if not worst < SPIKE_LIMIT_PCT:
-            if fault == "firmware reset":
-                # Known open defect (issue 13): the supervisor learns the period the reset fell
-                # in (it looks complete on the DAQ), and the ILC's change detector takes that
-                # one bad period for a change of the rig. The fix is to learn a period only
-                # when the next sync edge comes one period after its own (docs/twin.md); until
-                # then this is reported on the FAULT line, not asserted.
-                print(f"KNOWN OPEN: {fault}: a period reached {worst:.2f} % mean once the rig was back")
-                continue
             failures.append(f"{fault}: a period reached {worst:.2f} % mean once the rig was back")
+        if learned_bad:  # a period the fault broke (a reset, a stop inside it) learned from
+            failures.append(f"{fault}: {learned_bad} period(s) above {SPIKE_LIMIT_PCT} % learned from")
     assert not failures, failures
     assert lost_in_graph.size == 0, f"{lost_in_graph.size} DAQ samples the graph got are not in the bag"
     assert injector.after_period["daq overrun 300 samples"] >= SETTLE_PERIODS - 1

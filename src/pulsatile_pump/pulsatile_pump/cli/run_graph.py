@@ -182,6 +182,8 @@ class Graph:
             params["port"] = str(self.twin_dir / "tty")
         if o.twin and node == "flow_sensor":
             params.update(source="twin", twin_socket=str(self.twin_dir / "daq.sock"))
+        if node == "flow_sensor" and not o.sim:  # the DAQ's first sample reaches the recorder
+            params["min_flow_subscribers"] = 2 if o.record else 1  # and the supervisor
         if node == "bag_recorder":
             params["bag_path"] = str(self.bag_path)
             run_files = [self.model_file, self.waveform_file, self.graph_file] + (

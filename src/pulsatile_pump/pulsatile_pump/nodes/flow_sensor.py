@@ -78,6 +78,11 @@ SPECS = [
     ParamSpec("offset_lpm", 0.0, "calibration: flow at 0 V, l/min", -100.0, 100.0),
     ParamSpec("sync_threshold_volts", 2.5, "rising edge of the sync pulse, V", -10.0, 10.0),
     ParamSpec("autostart", True, "configure and activate at start"),
+    ParamSpec("min_flow_subscribers", 0,
+              "flow readers (with a sync channel: as many period_start readers) matched before the "
+              "acquisition starts, so the recorder gets the DAQ's first sample (0 = start at once)", 0, 100),
+    ParamSpec("start_timeout_s", 30.0, "wall seconds to wait for those readers; then start anyway",
+              0.0, 3600.0),
     ParamSpec("sensor.cutoff_hz", 160.0, "Transonic output filter setting: 10, 40, 100 or 160 Hz",
               10.0, 160.0, read_only=True),
     ParamSpec("sensor.order", 2, "order of that (Butterworth) filter; 0 = none", 0, 8, read_only=True),
@@ -285,7 +290,6 @@ class FlowSensor(LifecycleNode):
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         self._stop.clear()
-        self.source.start()
         self._thread = threading.Thread(target=self._acquire, name="flow_sensor", daemon=True)
         self._thread.start()
         return super().on_activate(state)
@@ -318,10 +322,31 @@ class FlowSensor(LifecycleNode):
 
     # -- acquisition ----------------------------------------------------------------------------
 
+    def _wait_for_readers(self) -> None:
+        """Until min_flow_subscribers readers matched flow (and period_start): a sample published
+        before a reader matched never reaches it, and the DAQ's clock starts with the task."""
+        need = int(self.params["min_flow_subscribers"])
+        events = bool(self.params["sync_channel"])
+        deadline = time.monotonic() + float(self.params["start_timeout_s"])
+        while not self._stop.is_set() and (
+            self.flow_pub.get_subscription_count() < need
+            or (events and self.period_pub.get_subscription_count() < need)
+        ):
+            if time.monotonic() > deadline:
+                self.last_error = (f"started with {self.flow_pub.get_subscription_count()} of {need} flow "
+                                   f"readers after {self.params['start_timeout_s']} s")
+                self.get_logger().warning(self.last_error)
+                return
+            self._stop.wait(0.02)
+
     def _acquire(self) -> None:
         rate = float(self.params["sample_rate_hz"])
         next_status = 0.0
         try:
+            self._wait_for_readers()
+            if self._stop.is_set():
+                return
+            self.source.start()
             while not self._stop.is_set():
                 block = self.source.read(self._stop)
                 if block is None:

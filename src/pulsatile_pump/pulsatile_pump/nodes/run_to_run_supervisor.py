@@ -1,10 +1,14 @@
 """run_to_run_supervisor: cuts flow into periods, scores each, and publishes the next update.
 
 Periods are cut by sample timestamps, never by arrival order: a `period_start` event names
-the rig-clock time of sample 0 of period k, and the period is complete once flow samples
-cover [t_k, t_k + N / rate) (topics are not ordered with respect to each other, so either
-may come first). The paper's metric (core.metrics.period_error) is computed per period and
-the core controller (PeriodicController: table(), update(measured_lpm)) learns from it.
+the rig-clock time of sample 0 of period k, and period k runs to the next period's start,
+resampled onto the table's N samples (core.period_cut: on a rig the firmware's clock and the
+DAQ's differ); it is learned only when the next start came where this clock's periods end
+(PeriodLengths). A rig that waits for the update (ilc.update_delay_periods 0, lockstep
+sim_pump) cannot start the next period before it: its periods are N samples of its own clock.
+Topics are not ordered with respect to each other, so either may come first. The paper's
+metric (core.metrics.period_error) is computed per period and the core controller
+(PeriodicController: table(), update(measured_lpm)) learns from it.
 
 What goes out takes effect at the next period boundary (the rig double-buffers):
   offset mode  (controllers with feedforward_duty + offset_duty, e.g. paper mode): the
@@ -29,7 +33,8 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 
 from .. import ros_interface as ri
 from ..core.metrics import PERIOD_METRIC_FIELDS, period_error
-from ..core.period_check import PeriodCheckConfig, assemble_period, check_period, fill_missing
+from ..core.period_check import PeriodCheckConfig, check_period, fill_missing
+from ..core.period_cut import PeriodLengths, cut_period
 from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
@@ -54,6 +59,9 @@ SPECS = [
               "longest gap of missing samples a learned period may have, s", 0.0, 1.0),
     ParamSpec("check.stuck_run_s", 0.1,
               "identical consecutive samples that mean a stuck sensor, s", 0.001, 10.0),
+    ParamSpec("check.period_length_tolerance_samples", 2.0,
+              "how far beyond the spread of the last periods' lengths a learned period's length may be, "
+              "DAQ samples (core.period_cut)", 0.5, 50.0),
     ParamSpec("check.spike_threshold_lpm", 0.25, "deviation from the local median that is a spike, l/min",
               0.001, 10.0),
     ParamSpec("report_optimum", True,
@@ -86,12 +94,13 @@ class RunToRunSupervisor(Node):
         self.clock_restarts = 0
         self.samples_received = 0
         self._last_start: tuple[int, float] | None = None
-        self._skip_next = False
+        self._skip_next = ""  # why the next period starts with a transient (not learned)
         self.last_error = ""
         self._times: list[np.ndarray] = []
         self._flows: list[np.ndarray] = []
         self._newest_time = -np.inf
         self._pending: deque[tuple[int, float]] = deque()
+        self._cut: tuple[int, str] | None = None  # (samples, problem) of the first pending period
         self.params = ParameterGuard(
             self,
             SPECS + waveform_specs() + model_specs() + control_specs(),
@@ -136,6 +145,9 @@ class RunToRunSupervisor(Node):
             self._start_optimum(self.controller)
         self.reference_lpm = np.asarray(self.controller.reference_lpm, dtype=float)
         self.rate_hz = float(self.controller.rate_hz)
+        self.lengths = PeriodLengths(
+            self.reference_lpm.size, float(self.params["check.period_length_tolerance_samples"])
+        )
         mode = self.params["update_mode"]
         self.offset_mode = mode == "offset" or (mode == "auto" and self._has_offset(self.controller))
 
@@ -250,13 +262,14 @@ class RunToRunSupervisor(Node):
         self.get_logger().warning(self.last_error)
         old_start = self._last_start[1] if self._last_start is not None else np.inf
         self._pending.clear()  # periods announced on the old clock are gone with it
+        self._cut = None
         # buffered samples of the old clock are at or after its last period start; samples of
         # the new clock that came before this event are earlier than that
         t, q = self._samples()
         new = t < old_start - 0.5 / self.rate_hz
         self._times, self._flows = ([t[new]], [q[new]]) if np.any(new) else ([], [])
         self._newest_time = float(t[new].max()) if np.any(new) else -np.inf
-        self._skip_next = True
+        self._skip_next = "first period after a rig clock restart (start-up transient)"
 
     def _samples(self) -> tuple[np.ndarray, np.ndarray]:
         if len(self._times) > 1:
@@ -272,22 +285,46 @@ class RunToRunSupervisor(Node):
         keep = t >= t_min
         self._times, self._flows = ([t[keep]], [q[keep]]) if np.any(keep) else ([], [])
 
+    def _period_length(self, start: float) -> tuple[int, str] | None:
+        """(DAQ samples to score, why not to learn it) of the first pending period; None while
+        neither the next start nor samples past the longest period of this clock have come."""
+        n = self.reference_lpm.size
+        if int(self.params["ilc.update_delay_periods"]) == 0:
+            return n, ""  # the rig waits for this update: no next start before it
+        expected = self.lengths.expected()
+        if len(self._pending) > 1:
+            length = round((self._pending[1][1] - start) * self.rate_hz)
+            problem = self.lengths.judge(length)  # (records the length: called once per period)
+            return (round(expected), problem) if problem else (length, "")
+        longest = (expected + self.lengths.allowed()) / self.rate_hz
+        if self._newest_time >= start + longest + float(self.params["late_grace_s"]):
+            return round(expected), f"no next period start within {longest * self.rate_hz:.0f} samples"
+        return None
+
     def _close_periods(self) -> None:
         n = self.reference_lpm.size
         half = 0.5 / self.rate_hz
         while self._pending:
             index, start = self._pending[0]
-            end = start + n / self.rate_hz
-            if self._newest_time < end - 3 * half:  # last sample of the period not here yet
+            found = self._cut or self._period_length(start)
+            if found is None:
+                break
+            self._cut = found  # decided once; the samples may still be on their way
+            length = found[0]
+            end = start + length / self.rate_hz
+            last = end + (half if length != n else -half)  # resampling takes the next start's sample
+            if self._newest_time < last - 2 * half:  # last sample of the period not here yet
                 break
             t, q = self._samples()
-            inside = (t >= start - half) & (t < end - half)
+            inside = (t >= start - half) & (t < last)
             have = np.unique(np.rint((t[inside] - start) * self.rate_hz)).size
-            if have < n and self._newest_time < end + float(self.params["late_grace_s"]):
+            if have < length and self._newest_time < end + float(self.params["late_grace_s"]):
                 break  # blocks out of order or late: wait a little for the rest
             self._pending.popleft()
-            self._score(index, start, t[inside], q[inside])
-            self._keep_from(end - half)
+            self._cut = None
+            self._score(index, start, t[inside], q[inside], *found)
+            next_start = self._pending[0][1] if self._pending else np.inf
+            self._keep_from(min(end, next_start) - half)
         if not self._pending and np.isfinite(self._newest_time):
             self._keep_from(self._newest_time - float(self.params["max_buffer_s"]))
 
@@ -300,19 +337,24 @@ class RunToRunSupervisor(Node):
             spike_threshold_lpm=float(p["check.spike_threshold_lpm"]),
         )
 
-    def _score(self, index: int, start: float, t_s: np.ndarray, flow_m3s: np.ndarray) -> None:
-        """Score one period; learn from it only when every check passes (core.period_check)."""
+    def _score(self, index: int, start: float, t_s: np.ndarray, flow_m3s: np.ndarray, length: int,
+               problem: str) -> None:
+        """Score one period (`length` DAQ samples onto the table's N); learn from it only when
+        every check passes (core.period_check) and its length is one of this clock (`problem` "")."""
         began = time.perf_counter()
         n = self.reference_lpm.size
         period = check_period(
-            assemble_period(t_s, flow_m3s * ri.LPM_PER_M3S, start, n, self.rate_hz), self._check_config()
+            cut_period(t_s, flow_m3s * ri.LPM_PER_M3S, start, length, n, self.rate_hz), self._check_config()
         )
         row: dict[str, float] = {
             "period_index": float(index), "start_time_s": start, "samples": float(n - period.missing)
         }
         if self._skip_next:
-            period.problems.append("first period after a rig clock restart (start-up transient)")
-            self._skip_next = False
+            period.problems.append(self._skip_next)
+            self._skip_next = ""
+        if problem:  # the rig stopped or reset inside it: the next period starts from that
+            period.problems.append(problem)
+            self._skip_next = "first period after one that did not end where this clock's periods end"
         row["complete"] = float(period.missing == 0)
         if period.missing == n:
             self.incomplete_periods += 1

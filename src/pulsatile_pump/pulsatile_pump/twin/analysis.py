@@ -10,7 +10,12 @@ clock) this module finds:
   - the period's true length in DAQ samples, against the one between consecutive cuts;
   - the error of the true flow (before the sensor) on the firmware's time base: the period's
     table samples are at edge + j / table rate on the firmware clock, interpolated from the
-    truth log, scored with the paper's metric like the measured flow.
+    truth log, scored with the paper's metric like the measured flow;
+  - the error of the true flow at the DAQ samples the period was cut into, resampled onto the
+    table as the supervisor does (core.period_cut): what the ILC aligned. The two differ by the
+    cut's sub-sample phase: the first DAQ sample after the edge is up to one sample late, a
+    shift no DAQ sees (at 0 ppm it stays put: 0.63 ms here, worth up to 0.07 pp on the
+    fistula waveform; with skew it walks through the grid).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.metrics import period_error
+from ..core.period_cut import resample_to_table
 from .server import read_truth
 
 
@@ -53,6 +59,7 @@ class PeriodCut:
     true_length: float | None
     measured_mean_pct: float
     true_mean_pct: float
+    daq_true_mean_pct: float = float("nan")
 
     @property
     def start_error_samples(self) -> float:
@@ -95,8 +102,21 @@ def period_cuts(rows: list[dict], truth_path: str | Path, harness_log: str | Pat
         else:
             true_flow_fw = np.interp(grid_fw, t_fw, true_flow)
             true_pct = period_error(true_flow_fw, reference_lpm, table_rate_hz).mean_pct
-        cuts.append(PeriodCut(period, cut, true_start, cut_length, true_length, mean_pct, true_pct))
+        daq_pct = _daq_true_pct(index, true_flow, cut, cut_length or n, reference_lpm, table_rate_hz)
+        cuts.append(PeriodCut(period, cut, true_start, cut_length, true_length, mean_pct, true_pct, daq_pct))
     return cuts
+
+
+def _daq_true_pct(index: np.ndarray, true_flow: np.ndarray, cut: int, length: int,
+                  reference_lpm: np.ndarray, table_rate_hz: float) -> float:
+    """The true flow at DAQ samples cut .. cut + length (NaN where not delivered), onto the table."""
+    wanted = cut + np.arange(length + 1)
+    at = np.clip(np.searchsorted(index, wanted), 0, index.size - 1)
+    grid = np.where(index[at] == wanted, true_flow[at], np.nan)
+    flow = resample_to_table(grid, length, reference_lpm.size)
+    if np.isnan(flow).any():
+        return float("nan")
+    return period_error(flow, reference_lpm, table_rate_hz).mean_pct
 
 
 def twin_speed(twin_log: str | Path) -> tuple[float, float] | None:
@@ -108,10 +128,13 @@ def twin_speed(twin_log: str | Path) -> tuple[float, float] | None:
     return None
 
 
-def core_runner_errors(periods: int, seed: int, delay_periods: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def core_runner_errors(periods: int, seed: int, delay_periods: int = 1,
+                       settle_periods: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """The yardstick: the core's closed loop (run_closed_loop) with the ILC on the twin's plant
     (config/twin.yaml: its rig file, the DAQ's noise), the update landing `delay_periods` late as
-    on the Arduino. Returns (measured, true-flow) mean % per period."""
+    on the Arduino, the plant first settled under the first table for `settle_periods` (as in
+    the twin: the bridge plays it while the graph starts, the first scored period is a steady
+    one, not the start from rest). Returns (measured, true-flow) mean % per period."""
     from dataclasses import replace
 
     from ..core.closed_loop import run_closed_loop
@@ -135,6 +158,8 @@ def core_runner_errors(periods: int, seed: int, delay_periods: int = 1) -> tuple
         # the sensor the supervisor assumes: sensor.* of the model file, else its defaults
         sensor=SensorDynamics.from_parameters(read_ros_parameters(config_file("model.yaml"))),
     )
+    for _ in range(settle_periods):
+        rig.run(np.asarray(controller.table(), dtype=float))
     results = run_closed_loop(rig, controller, periods, delay_periods=delay_periods)
     reference = controller.reference_lpm
     measured = np.array([r.error.mean_pct for r in results])
