@@ -14,6 +14,8 @@ ran against real time. Writes bench/results/twin.json.
 
     ROS_DOMAIN_ID=160 python bench/twin.py [--periods 600] [--cases 0,-5000,-50,50,5000]
         [--other-wiring-periods 8] [--no-identify] [--results twin.json]
+    python bench/twin.py --reanalyse bench/results/a.json b.json --results twin_600.json
+        (the runs those results name, judged again from their logs, in one table)
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ def analyse_run(work: Path, ppm: float, label: str = "") -> dict:
     from pulsatile_pump.analysis.bag_reader import read_run
 
     rows = [m.value for m in read_run(str(work / "bag")).period_metrics if m.value["period_index"] >= 0]
+    learned = [r for r in rows if r.get("learned", 0.0) == 1.0]
     twin_dir = work / "logs" / "twin"
     reference = reference_lpm()
     cuts = period_cuts(rows, twin_dir / "truth.f64", twin_dir / "harness-1.log", reference, 1000.0, 1000.0)
@@ -75,6 +78,7 @@ def analyse_run(work: Path, ppm: float, label: str = "") -> dict:
         "label": label or f"{ppm:+g} ppm",
         "firmware_clock_error_ppm": ppm,
         "periods_scored": len(rows),
+        "periods_not_learned": len(rows) - len(learned),
         "periods_cut_wrong": sum(not c.cut_right for c in cuts),
         "max_start_error_samples": max((abs(c.start_error_samples) for c in cuts), default=float("nan")),
         "max_length_error_samples": max((abs(c.cut_length - c.true_length) for c in cuts
@@ -83,6 +87,9 @@ def analyse_run(work: Path, ppm: float, label: str = "") -> dict:
         if cuts else float("nan"),
         "measured_mean_pct_from_5": float(np.nanmean([c.measured_mean_pct for c in late])) if late else None,
         "true_mean_pct_from_5": float(np.nanmean([c.true_mean_pct for c in late])) if late else None,
+        "daq_true_mean_pct_from_5": float(np.nanmean([c.daq_true_mean_pct for c in late])) if late else None,
+        "start_phase_samples_mean": float(np.mean([c.cut_sample - c.true_start_sample for c in cuts]))
+        if cuts else float("nan"),
         "measured_mean_pct": [c.measured_mean_pct for c in cuts],
         "true_mean_pct": [c.true_mean_pct for c in cuts],
         "start_error_samples": [c.start_error_samples for c in cuts],
@@ -176,15 +183,19 @@ def summarise(periods: int, seed: int, results: str, core_measured: np.ndarray, 
     base = next((r for r in runs if r["firmware_clock_error_ppm"] == 0.0), None)
     print(f"core runner (delay 1), from period {FROM_PERIOD}: measured {core_from_5:.3f} %, "
           f"true {core_true_from_5:.3f} %")
-    print(f"{'case':>22} {'periods':>7} {'cut wrong':>9} {'start err':>9} {'len err':>7} {'len':>7} "
-          f"{'meas %':>7} {'true %':>7} {'d true pp':>9} {'speed':>6}")
+    print(f"{'case':>22} {'periods':>7} {'unlearned':>9} {'cut wrong':>9} {'start err':>9} "
+          f"{'len err':>7} {'len':>7} {'phase':>5} {'meas %':>7} {'true %':>7} {'daq tr %':>8} "
+          f"{'d true pp':>9} {'speed':>6}")
     for r in runs + ([other] if other else []):
         true_pct = r["true_mean_pct_from_5"]
         d = true_pct - base["true_mean_pct_from_5"] if base and true_pct is not None else float("nan")
-        print(f"{r['label']:>22} {r['periods_scored']:>7} {r['periods_cut_wrong']:>9} "
-              f"{r['max_start_error_samples']:>9.0f} {r['max_length_error_samples']:>7.0f} "
-              f"{r['true_length_samples_median']:>7.1f} {_pct(r['measured_mean_pct_from_5']):>7} "
-              f"{_pct(true_pct):>7} {d:>9.3f} {r['speed_x_real_time']:>6.2f}")
+        print(f"{r['label']:>22} {r['periods_scored']:>7} {r.get('periods_not_learned', -1):>9} "
+              f"{r['periods_cut_wrong']:>9} {r['max_start_error_samples']:>9.0f} "
+              f"{r['max_length_error_samples']:>7.0f} {r['true_length_samples_median']:>7.1f} "
+              f"{r.get('start_phase_samples_mean', float('nan')):>5.2f} "
+              f"{_pct(r['measured_mean_pct_from_5']):>7} "
+              f"{_pct(true_pct):>7} {_pct(r.get('daq_true_mean_pct_from_5')):>8} {d:>9.3f} "
+              f"{r['speed_x_real_time']:>6.2f}")
     if identification and "error" in identification:
         print(f"identification through the firmware failed: {identification['error']}")
     elif identification:
@@ -200,6 +211,21 @@ def summarise(periods: int, seed: int, results: str, core_measured: np.ndarray, 
     (RESULTS / results).write_text(json.dumps(out, indent=1))
 
 
+def reanalyse(files: list[str], seed: int, results: str) -> int:
+    """The runs of earlier result files, judged again from their logs, in one table (the core
+    runner over the longest of them)."""
+    runs = []
+    for name in files:
+        for old in json.loads(Path(name).read_text())["runs"]:
+            run = analyse_run(Path(old["logs"]), old["firmware_clock_error_ppm"], old["label"])
+            run.update(graph_wall_s=old.get("graph_wall_s"), exit_codes=old.get("exit_codes"))
+            runs.append(run)
+    periods = max(r["periods_scored"] for r in runs)
+    core_measured, core_true = core_runner_errors(periods, seed)
+    summarise(periods, seed, results, core_measured, core_true, runs, None, None)
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--periods", type=int, default=600)
@@ -209,7 +235,11 @@ def main() -> int:
     parser.add_argument("--results", default="twin.json", help="file under bench/results/")
     parser.add_argument("--identify", action=argparse.BooleanOptionalAction, default=True,
                         help="the identification programme through the firmware")
+    parser.add_argument("--reanalyse", nargs="+", metavar="RESULTS_JSON",
+                        help="judge the runs these result files name again from their logs (no new run)")
     args = parser.parse_args()
+    if args.reanalyse:
+        return reanalyse(args.reanalyse, args.seed, args.results)
     cases = [float(c) for c in args.cases.split(",") if c]
     core_measured, core_true = core_runner_errors(args.periods, args.seed)
     runs = [twin_run(args.periods, ppm, args.seed) for ppm in cases]

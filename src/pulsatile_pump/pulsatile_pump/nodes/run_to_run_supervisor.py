@@ -70,7 +70,8 @@ SPECS = [
     ParamSpec("ilc.update_delay_periods", 0,
               "periods between a period's end and the boundary its update lands at, beyond the next one: "
               "0 when the rig waits for the update (lockstep sim_pump), 1 when it does not "
-              "(realtime sim_pump, Arduino)", 0, 3),
+              "(realtime sim_pump, Arduino); 0 also ends a period after N samples, otherwise it runs to the "
+              "next period start", 0, 3),
 ]
 
 METRIC_LABELS = tuple(PERIOD_METRIC_FIELDS)
