@@ -231,12 +231,11 @@ def _processes_mentioning(text: str) -> list[int]:
     return pids
 
 
-def test_run_graph_command_stops_cleanly_on_ctrl_c(ros_env, tmp_path):
+def test_run_graph_command_stops_cleanly_on_ctrl_c(ros_env, probe, tmp_path):
     """`run_graph --periods 0` runs until Ctrl-C; then every node is down and the bag is readable."""
     import signal
     import subprocess
     import sys
-    import time
 
     bag = tmp_path / "ctrl_c"
     proc = subprocess.Popen(
@@ -256,11 +255,14 @@ def test_run_graph_command_stops_cleanly_on_ctrl_c(ros_env, tmp_path):
         stderr=subprocess.STDOUT,
         text=True,
     )
+    from std_msgs.msg import Float64MultiArray
+
+    from pulsatile_pump import ros_interface as ri
+
+    seen = []  # a few periods of flow on the wire (node start-up takes seconds on a loaded machine)
+    probe.node.create_subscription(Float64MultiArray, ri.FLOW, seen.append, ri.STREAM_QOS)
     try:
-        deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline and not any((bag.parent / "ctrl_c_logs").glob("sim_pump.log")):
-            time.sleep(0.2)
-        time.sleep(6.0)  # a few periods in real time
+        probe.spin_until(lambda: len(seen) >= 100 or proc.poll() is not None, 180.0)
         proc.send_signal(signal.SIGINT)
         output, _ = proc.communicate(timeout=60)
     finally:
