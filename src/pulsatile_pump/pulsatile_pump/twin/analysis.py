@@ -85,7 +85,8 @@ def period_cuts(rows: list[dict], truth_path: str | Path, harness_log: str | Pat
     edge_samples = np.interp(edges_fw, t_fw, index)  # the true edge, fractional DAQ sample
     n = reference_lpm.size
     cuts: list[PeriodCut] = []
-    starts = sorted((int(r["period_index"]), float(r["start_time_s"]), float(r["mean_pct"])) for r in rows)
+    starts = sorted((int(r["period_index"]), float(r["start_time_s"]), float(r["mean_pct"])) for r in rows
+                    if np.isfinite(r["start_time_s"]))  # not a controller's opening announcement
     for k, (period, start_s, mean_pct) in enumerate(starts):
         cut = round(start_s * daq_rate_hz)
         if edge_samples.size == 0:
