@@ -25,7 +25,6 @@ def test_the_daq_starts_once_its_reader_is_matched(firmware_built, tmp_path):
     import rclpy
     from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
     from pulsatile_pump.twin.control import TwinControl
-    from std_msgs.msg import Float64MultiArray
 
     from pulsatile_pump import ros_interface as ri
 
@@ -50,7 +49,7 @@ def test_the_daq_starts_once_its_reader_is_matched(firmware_built, tmp_path):
             assert not held["reader"] and held["daq_next"] == 0, held  # the DAQ waits for a reader
             first: list[float] = []
             monitor.node.create_subscription(
-                Float64MultiArray, ri.FLOW, lambda m: first or first.append(ri.unpack_samples(m)[0][0]),
+                ri.FLOW_TYPE, ri.FLOW, lambda m: first or first.append(ri.unpack_samples(m)[0][0]),
                 ri.STREAM_QOS)
             assert monitor.wait_for_status(
                 "flow_sensor", lambda s: bool(first), 120.0) and first, graph.log("flow_sensor")

@@ -256,12 +256,10 @@ def test_run_graph_command_stops_cleanly_on_ctrl_c(ros_env, probe, tmp_path):
         stderr=subprocess.STDOUT,
         text=True,
     )
-    from std_msgs.msg import Float64MultiArray
-
     from pulsatile_pump import ros_interface as ri
 
     seen = []  # a few periods of flow on the wire (node start-up takes seconds on a loaded machine)
-    probe.node.create_subscription(Float64MultiArray, ri.FLOW, seen.append, ri.STREAM_QOS)
+    probe.node.create_subscription(ri.FLOW_TYPE, ri.FLOW, seen.append, ri.STREAM_QOS)
     try:
         probe.spin_until(lambda: len(seen) >= 100 or proc.poll() is not None, 180.0)
         proc.send_signal(signal.SIGINT)
