@@ -156,7 +156,10 @@ def test_faults_nothing_lost_pump_safe_learning_resumes(fault_run):
         if not worst < SPIKE_LIMIT_PCT:
             failures.append(f"{fault}: a period reached {worst:.2f} % mean once the rig was back")
         if learned_bad:  # a period the fault broke (a reset, a stop inside it) learned from
-            failures.append(f"{fault}: {learned_bad} period(s) above {SPIKE_LIMIT_PCT} % learned from")
+            seen = [(int(r["period_index"]), round(r["mean_pct"], 2), r.get("learned"), r.get("samples"))
+                    for r in hit]
+            failures.append(f"{fault}: {learned_bad} period(s) above {SPIKE_LIMIT_PCT} % learned from "
+                            f"(period, mean %, learned, samples): {seen}")
     assert not failures, failures
     assert lost_in_graph.size == 0, f"{lost_in_graph.size} DAQ samples the graph got are not in the bag"
     assert injector.after_period["daq overrun 300 samples"] >= SETTLE_PERIODS - 1

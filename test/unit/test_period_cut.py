@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 from pulsatile_pump.core.errors import PumpConfigError
+from pulsatile_pump.core.model import paper_model
 from pulsatile_pump.core.period_check import assemble_period, check_period
-from pulsatile_pump.core.period_cut import PeriodLengths, cut_period, resample_to_table
+from pulsatile_pump.core.period_cut import PeriodLengths, cut_period, resample_to_table, settling_periods
 
 RATE = 1000.0
 N = 1000
@@ -104,3 +105,24 @@ def test_tolerance_outside_its_range_is_refused():
         PeriodLengths(N, tolerance_samples=0.1)
     with pytest.raises(PumpConfigError, match="period.max_clock_error"):
         PeriodLengths(N, max_clock_error=0.2)
+
+
+def test_settling_periods_cover_the_slowest_mode_down_to_one_percent():
+    # the paper's model: its resonance rings down slowest (Re -1.3 1/s), exp(-1.3 n) < 0.01 at n = 4
+    poles = paper_model().poles
+    n = settling_periods(poles, 1.0)
+    sigma = -np.max(poles.real)
+    assert np.exp(-sigma * n) <= 0.01 < np.exp(-sigma * (n - 1))
+    assert n == 4
+    # a slower loop (1 rad/s, the population's slowest) needs 5, a fast one still skips one
+    assert settling_periods(np.array([-1.0, -30 + 40j, -30 - 40j]), 1.0) == 5
+    assert settling_periods(np.array([-200.0]), 1.0) == 1
+    # a shorter period (120 bpm) needs more of them for the same time
+    assert settling_periods(poles, 0.5) == 8
+
+
+def test_settling_periods_refuse_an_unstable_model_or_a_bad_fraction():
+    with pytest.raises(ValueError, match="poles_rad_s"):
+        settling_periods(np.array([0.5, -3.0]), 1.0)
+    with pytest.raises(PumpConfigError, match="fraction"):
+        settling_periods(np.array([-3.0]), 1.0, fraction=0.9)

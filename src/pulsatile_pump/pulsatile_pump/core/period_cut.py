@@ -102,3 +102,28 @@ def cut_period(t_s: np.ndarray, flow_lpm: np.ndarray, start_s: float, length_sam
     period = assemble_period(t_s, flow_lpm, start_s, int(length_samples) + 1, rate_hz)
     period.flow_lpm = resample_to_table(period.flow_lpm, int(length_samples), table_samples)
     return period
+
+
+TRANSIENT_FRACTION = 0.01
+"""How far the loop's transient after a stop or restart must have decayed before a period is
+learned: 1 % of its size at the disturbance (a full stroke then leaves less than the 1 % mean
+error a learned period may carry, docs/twin.md)."""
+
+
+def settling_periods(poles_rad_s: np.ndarray, period_s: float, fraction: float = TRANSIENT_FRACTION) -> int:
+    """Periods after one the rig stopped or restarted in, before the loop has settled (>= 1).
+
+    Model: a stop or a restart from rest excites the loop's modes, and the slowest decays as
+    exp(-sigma t), sigma = -max Re(pole) of P(s). The period the restart begins is followed by
+    n = ceil(ln(1 / fraction) / (sigma T)) periods whose start still carries more than
+    `fraction` of that transient; those are scored, not learned (the table does not hold the
+    transient, it is gone a few periods later). The slowest mode may be the resonance: the
+    paper's model rings at 6.3 Hz with damping 0.033 (Re = -1.3 1/s), so at T = 1 s: 4 periods.
+    """
+    require_range("period_s", period_s, 1e-3, 60.0)
+    require_range("fraction", fraction, 1e-6, 0.5)
+    poles = np.asarray(poles_rad_s, dtype=complex)
+    sigma = float(-np.max(poles.real)) if poles.size else np.inf
+    if not sigma > 0.0:
+        raise ValueError(f"poles_rad_s: stable poles (Re < 0) needed, got {poles}")
+    return max(1, int(np.ceil(np.log(1.0 / fraction) / (sigma * period_s))))

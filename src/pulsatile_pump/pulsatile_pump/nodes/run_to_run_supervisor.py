@@ -34,7 +34,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from .. import ros_interface as ri
 from ..core.metrics import PERIOD_METRIC_FIELDS, period_error
 from ..core.period_check import PeriodCheckConfig, check_period, fill_missing
-from ..core.period_cut import PeriodLengths, cut_period
+from ..core.period_cut import PeriodLengths, cut_period, settling_periods
 from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
@@ -107,7 +107,8 @@ class RunToRunSupervisor(Node):
         self.clock_restarts = 0
         self.samples_received = 0
         self._last_start: tuple[int, float] | None = None
-        self._skip_next = ""  # why the next period starts with a transient (not learned)
+        self._skip_next = ""  # why the next periods start with a transient (not learned)
+        self._skip_periods = 0  # how many: the loop's settling time (core.period_cut.settling_periods)
         self.last_error = ""
         self._times: list[np.ndarray] = []
         self._flows: list[np.ndarray] = []
@@ -289,13 +290,14 @@ class RunToRunSupervisor(Node):
     def _clock_restarted(self, index: int, start: float) -> None:
         """The rig's clock went back (pump restarted, firmware reset): forget the old samples.
 
-        The controller keeps what it learned (same plant); the restarted rig's first period
-        starts from rest, a transient, so it is scored but not learned from.
+        The controller keeps what it learned (same plant); the restarted rig starts from rest, a
+        transient, so its periods are scored but not learned from until the loop has settled
+        (core.period_cut.settling_periods).
         """
         self.clock_restarts += 1
         self.last_error = (
             f"rig clock restarted (period {index} at {start:.3f} s after {self._last_start}); "
-            "old samples dropped, next period not learned from"
+            "old samples dropped, not learned from until the loop has settled"
         )
         self.get_logger().warning(self.last_error)
         old_start = self._last_start[1] if self._last_start is not None else np.inf
@@ -307,7 +309,8 @@ class RunToRunSupervisor(Node):
         new = t < old_start - 0.5 / self.rate_hz
         self._times, self._flows = ([t[new]], [q[new]]) if np.any(new) else ([], [])
         self._newest_time = float(t[new].max()) if np.any(new) else -np.inf
-        self._skip_next = "first period after a rig clock restart (start-up transient)"
+        self._skip_next = "the loop settling after a rig clock restart (start-up transient)"
+        self._skip_periods = self._settling_periods()
 
     def forget_samples(self) -> None:
         """Drop the buffered flow and the periods announced (after a re-identification)."""
@@ -393,12 +396,13 @@ class RunToRunSupervisor(Node):
         row: dict[str, float] = {
             "period_index": float(index), "start_time_s": start, "samples": float(n - period.missing)
         }
-        if self._skip_next:
+        if self._skip_periods > 0:
             period.problems.append(self._skip_next)
-            self._skip_next = ""
-        if problem:  # the rig stopped or reset inside it: the next period starts from that
+            self._skip_periods -= 1
+        if problem:  # the rig stopped or reset inside it: the next periods start from that
             period.problems.append(problem)
-            self._skip_next = "first period after one that did not end where this clock's periods end"
+            self._skip_next = "the loop settling after a period that did not end where this clock's ends"
+            self._skip_periods = self._settling_periods()
         row["complete"] = float(period.missing == 0)
         if period.missing == n:
             self.incomplete_periods += 1
@@ -447,6 +451,13 @@ class RunToRunSupervisor(Node):
             self._adopting = False
         self.model_pub.publish(String(data=text))
         self.get_logger().info(f"model refined after period {index}: {text.splitlines()[0]}")
+
+    def _settling_periods(self) -> int:
+        """Periods the loop needs after a stop or restart (the controller's model; 1 without one)."""
+        model = getattr(self.controller, "model", None)
+        if model is None:
+            return 1
+        return settling_periods(model.poles, self.reference_lpm.size / self.rate_hz)
 
     def _not_learned(self) -> None:
         """A played period the controller must not learn from: it still moves its plant state on.
