@@ -11,7 +11,7 @@ from pathlib import Path
 
 from .bag_reader import ProgressCallback, read_run
 from .identification_view import analyse_identification
-from .report import Report, write_identification_report, write_run_report
+from .report import METRICS_CSV, METRICS_CSV_B, Report, write_identification_report, write_run_report
 from .run_stream import is_periodic, stream_run
 
 
@@ -30,5 +30,8 @@ def analyse_bag(
     if not is_periodic(bag, namespace):
         record = read_run(bag, progress=progress, namespace=namespace)
         return write_identification_report(analyse_identification(record), Path(out))
-    other = stream_run(compare, last_n, namespace=namespace) if compare is not None else None
-    return write_run_report(stream_run(bag, last_n, progress, namespace), Path(out), other)
+    out = Path(out)
+    other = None
+    if compare is not None:
+        other = stream_run(compare, last_n, namespace=namespace, metrics_csv=out / METRICS_CSV_B)
+    return write_run_report(stream_run(bag, last_n, progress, namespace, out / METRICS_CSV), out, other)

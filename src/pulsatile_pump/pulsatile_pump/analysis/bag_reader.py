@@ -61,6 +61,11 @@ class PeriodStart:
     log_time_ns: int
 
 
+def bag_name(path: Path) -> str:
+    """A bag's name for reports: the directory's name, or the .mcap file's stem."""
+    return path.stem if path.is_file() else path.name
+
+
 @dataclass
 class RunRecord:
     """Everything the analysis uses from one bag, flow in l/min, duty as a fraction."""
@@ -93,7 +98,7 @@ class RunRecord:
     @property
     def name(self) -> str:
         """Bag name for reports (directory or file stem)."""
-        return self.path.stem if self.path.is_file() else self.path.name
+        return bag_name(self.path)
 
     @property
     def flow_rate_hz(self) -> float:

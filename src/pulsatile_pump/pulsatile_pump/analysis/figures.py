@@ -88,32 +88,33 @@ def input_period(
 
 
 def error_per_period(runs: list[tuple[str, RunAnalysis]], path: Path) -> Path:
-    """Mean and max relative error per period (convergence), the paper's values for scale."""
+    """Mean and max relative error per period (convergence), the paper's values for scale.
+
+    Drawn from each run's binned trace (analysis.period_log.ErrorTrace): a point per period
+    while a bin holds one period; in a longer run a line through the bins' means with their
+    min..max as a band, so the figure has the same few thousand points for an hour or a month."""
     fig, ax = plt.subplots(figsize=SIZE)
     shades = ["k", TARGET_GREY, RAW_GREY]
     for number, (label, analysis) in enumerate(runs):
-        index = [m.period_index for m in analysis.metrics]
+        bins = analysis.error_trace().bins()
         colour = shades[number % len(shades)]
         prefix = f"{label}: " if len(runs) > 1 else ""
-        ax.plot(
-            index,
-            [m.max_pct for m in analysis.metrics],
-            color=colour,
-            marker="o",
-            ms=3,
-            lw=1.0,
-            label=f"{prefix}max error",
-        )
-        ax.plot(
-            index,
-            [m.mean_pct for m in analysis.metrics],
-            color=colour,
-            marker="s",
-            ms=3,
-            lw=1.0,
-            ls="--",
-            label=f"{prefix}mean error",
-        )
+        binned = f" (mean, min..max of {bins.width} periods)" if bins.width > 1 else ""
+        for name, marker, style, what in (("max_pct", "o", "-", "max"), ("mean_pct", "s", "--", "mean")):
+            ax.plot(
+                bins.period_index,
+                bins.mean[name],
+                color=colour,
+                marker=marker if bins.width == 1 else None,
+                ms=3,
+                lw=1.0,
+                ls=style,
+                label=f"{prefix}{what} error{binned}",
+            )
+            if bins.width > 1:
+                ax.fill_between(
+                    bins.period_index, bins.low[name], bins.high[name], color=colour, alpha=0.2, lw=0
+                )
     ax.axhline(PAPER_MAX_ERROR_PCT, color="k", ls=":", lw=0.8)
     ax.axhline(PAPER_MEAN_ERROR_PCT, color="k", ls=":", lw=0.8)
     ax.annotate(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,9 @@ from ..core.metrics import period_error, periodic_zero_phase_lowpass
 from ..core.model import Actuator, PumpModel
 from ..core.period_check import assemble_period, fill_missing
 from .bag_reader import BagFormatError, PeriodStart, RunRecord
+
+if TYPE_CHECKING:
+    from .period_log import ErrorTrace, PeriodLog
 
 PERIOD_LENGTH_TOLERANCE = 0.01
 """A period missing up to 1 % of its samples (dropped blocks) is filled periodically for the
@@ -378,36 +382,6 @@ class LiveMatch:
 METRIC_FIELDS = tuple(PeriodMetrics.__dataclass_fields__)
 
 
-class MetricsTable(Sequence[PeriodMetrics]):
-    """Scored periods as rows of float64 (152 bytes a period): a day of one-second periods in
-    13 MiB, where PeriodMetrics objects would take about ten times that."""
-
-    def __init__(self) -> None:
-        self._rows = np.empty((1024, len(METRIC_FIELDS)))
-        self._count = 0
-
-    def append(self, metrics: PeriodMetrics) -> None:
-        if self._count == len(self._rows):
-            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
-        self._rows[self._count] = [getattr(metrics, f) for f in METRIC_FIELDS]
-        self._count += 1
-
-    def __len__(self) -> int:
-        return self._count
-
-    def _row(self, index: int) -> PeriodMetrics:
-        values = dict(zip(METRIC_FIELDS, self._rows[index].tolist(), strict=True))
-        values["period_index"] = int(values["period_index"])
-        return PeriodMetrics(**values)
-
-    def __getitem__(self, index):
-        if isinstance(index, slice):
-            return [self._row(i) for i in range(*index.indices(self._count))]
-        if not -self._count <= index < self._count:
-            raise IndexError(index)
-        return self._row(index % self._count)
-
-
 @dataclass
 class RunAnalysis:
     """A scored periodic run."""
@@ -422,6 +396,22 @@ class RunAnalysis:
     notes: list[str] = field(default_factory=list)
     live: LiveMatch | None = None
     """Filled while streaming (analysis.run_stream); else computed from the record on demand."""
+    log: PeriodLog | None = None
+    """A streamed run: `metrics` is then only its last rows; the count, the binned error trace
+    and the CSV of every row are here (analysis.period_log)."""
+
+    @property
+    def period_count(self) -> int:
+        """Periods scored in the whole run."""
+        return self.log.count if self.log is not None else len(self.metrics)
+
+    def error_trace(self) -> ErrorTrace:
+        """Mean and max error per period, binned (a bin per period up to period_log.MAX_BINS)."""
+        if self.log is not None:
+            return self.log.trace
+        from .period_log import ErrorTrace
+
+        return ErrorTrace.of(self.metrics)
 
     @property
     def last_metrics(self) -> list[PeriodMetrics]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,10 +12,14 @@ import numpy as np
 
 from . import figures
 from .identification_view import IdentificationAnalysis
-from .periods import METRIC_UNITS, Period, RunAnalysis
+from .period_log import csv_row
+from .periods import METRIC_FIELDS, METRIC_UNITS, Period, RunAnalysis
 
 MAX_TABLE_ROWS = 40
 """Per-period rows shown in the Markdown (all of them are in the CSV)."""
+METRICS_CSV = "period_metrics.csv"
+METRICS_CSV_B = "period_metrics_b.csv"
+"""The per-period tables of the run and of the one compared with it (--compare)."""
 
 
 @dataclass(frozen=True)
@@ -42,11 +47,22 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 def write_metrics_csv(analysis: RunAnalysis, path: Path) -> Path:
-    """Every scored period, one row each."""
+    """Every scored period, one row each. A streamed run wrote its rows as it was read
+    (run_stream's metrics_csv): that file is the table, copied here when it lies elsewhere."""
+    log = analysis.log
+    if log is not None and log.csv is not None:
+        if log.csv.path.resolve() != path.resolve():
+            shutil.copyfile(log.csv.path, path)
+        return path
+    if log is not None and log.count > len(analysis.metrics):
+        raise ValueError(
+            f"{analysis.record.path}: streamed without metrics_csv, only the last "
+            f"{len(analysis.metrics)} of {log.count} periods are at hand for {path.name}"
+        )
     with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(analysis.metrics[0].as_dict()))
-        writer.writeheader()
-        writer.writerows(m.as_dict() for m in analysis.metrics)  # one at a time: a day has 86 400
+        writer = csv.writer(handle)
+        writer.writerow(METRIC_FIELDS)
+        writer.writerows(csv_row(m) for m in analysis.metrics)
     return path
 
 
@@ -77,7 +93,7 @@ def _run_section(analysis: RunAnalysis, label: str) -> list[str]:
     lines = [
         f"- bag: `{record.path}`" + (f" (namespace `{record.namespace}`)" if record.namespace else ""),
         f"- controller: {record.controller()}; "
-        f"periods scored: {len(analysis.metrics)}; flow rate {record.flow_rate_hz:g} Hz",
+        f"periods scored: {analysis.period_count}; flow rate {record.flow_rate_hz:g} Hz",
         f"- target landmarks: peak systole {analysis.landmarks.peak_systole_s:.3f} s, end systole "
         f"{analysis.landmarks.end_systole_s:.3f} s, end diastole {analysis.landmarks.end_diastole_s:.3f} s",
     ]
@@ -138,7 +154,7 @@ def write_run_report(analysis: RunAnalysis, folder: Path, compare: RunAnalysis |
         figures.error_per_period([(record.name, analysis)], folder / "error_per_period.png"),
     ]
     csvs = [
-        write_metrics_csv(analysis, folder / "period_metrics.csv"),
+        write_metrics_csv(analysis, folder / METRICS_CSV),
         write_period_csv(last, folder / "aligned_period.csv"),
     ]
     lines = [f"# Run report: {record.name}", ""]
@@ -159,7 +175,7 @@ def write_run_report(analysis: RunAnalysis, folder: Path, compare: RunAnalysis |
                 [(record.name, last), (other.name, compare.periods[-1])], folder / "compare_flow_period.png"
             )
         )
-        csvs.append(write_metrics_csv(compare, folder / "period_metrics_b.csv"))
+        csvs.append(write_metrics_csv(compare, folder / METRICS_CSV_B))
         lines += ["", f"### {other.name}", ""]
         lines += _run_section(compare, other.name)
     lines += ["", "## Figures", ""]

@@ -8,7 +8,9 @@ feed-forward in force (captured at each period's start event, which is what
 RunRecord.latest_before gives in memory), the newest model and status. A period is cut and
 scored with the same functions as in memory (periods.cut_period, periods.Scorer) once flow
 has passed the start of the next period by one period (late or reordered blocks within that
-are still placed by their stamps). Kept per period: its metrics (MetricsTable, 152 bytes).
+are still placed by their stamps). Each period's metrics go to the CSV as they are scored;
+kept are the last rows, a binned error trace and a count (analysis.period_log.PeriodLog):
+nothing grows with the number of periods.
 """
 
 from __future__ import annotations
@@ -22,11 +24,11 @@ import numpy as np
 from ..core.model import Actuator
 from . import bag_format as bf
 from .bag_reader import BagFormatError, PeriodStart, ProgressCallback, RunRecord, Stamped, open_run
+from .period_log import PeriodLog
 from .periods import (
     NO_MODEL_NOTE,
     InForce,
     LiveMatch,
-    MetricsTable,
     Period,
     PeriodGrid,
     RunAnalysis,
@@ -40,6 +42,8 @@ MAX_NOTES = 50
 """Notes kept word for word (a count of the others is added)."""
 RATE_SAMPLES = 200
 """Flow samples that fix the sample rate (the median step, as RunRecord.flow_rate_hz)."""
+RECENT_ROWS = 40
+"""Metrics rows kept at least (the report's per-period table); more when the summary asks."""
 
 
 class _Samples:
@@ -76,7 +80,9 @@ class _Samples:
 class RunStreamAnalysis:
     """Feed (topic, log time, value) from bag_reader.RunStream; finish() gives the RunAnalysis."""
 
-    def __init__(self, record: RunRecord, last_n: int = 10, keep_periods: int = 3):
+    def __init__(
+        self, record: RunRecord, last_n: int = 10, keep_periods: int = 3, metrics_csv: Path | None = None
+    ):
         check_last_n(last_n)
         self.record = record
         self.last_n = last_n
@@ -88,7 +94,7 @@ class RunStreamAnalysis:
         self.in_force: dict[str, Any] = {}
         self.first: dict[str, Any] = {}
         self.statuses: dict[str, Stamped] = {}
-        self.metrics = MetricsTable()
+        self.log = PeriodLog(max(last_n, RECENT_ROWS), metrics_csv)
         self.periods: deque[Period] = deque(maxlen=keep_periods)
         self.live = LiveMatch()
         self.notes: list[str] = []
@@ -197,7 +203,7 @@ class RunStreamAnalysis:
                 self._note(cut)
             elif cut is not None:
                 metrics = self.scorer(cut)
-                self.metrics.append(metrics)
+                self.log.add(metrics)
                 self.periods.append(cut)
                 self.live.ours(metrics.as_dict())
                 self.live.prune(event.index - 20)
@@ -224,7 +230,7 @@ class RunStreamAnalysis:
         self._close_snapshots()
         while self.pending:
             self._score_first(last=len(self.pending) == 1)
-        if not len(self.metrics):
+        if not self.log.count:
             why = "; ".join(self.notes) or "no samples"
             raise BagFormatError(f"{record.path}: no complete period recorded ({why})")
         if self.left_out > len(self.notes):
@@ -236,9 +242,10 @@ class RunStreamAnalysis:
         record.period_starts = [PeriodStart(p.index, p.start_time_s, 0) for p in self.periods]
         model = record.model()
         notes = list(self.notes) + ([NO_MODEL_NOTE] if model is None else [])
+        self.log.close()
         return RunAnalysis(
-            record, list(self.periods), self.metrics, self.scorer.landmarks(last), self.scorer.actuator,
-            model, min(self.last_n, len(self.metrics)), notes, self.live,
+            record, list(self.periods), list(self.log.recent), self.scorer.landmarks(last),
+            self.scorer.actuator, model, min(self.last_n, self.log.count), notes, self.live, self.log,
         )
 
 def stream_run(
@@ -246,15 +253,22 @@ def stream_run(
     last_n: int = 10,
     progress: ProgressCallback | None = None,
     namespace: str | None = None,
+    metrics_csv: str | Path | None = None,
 ) -> RunAnalysis:
-    """Read and score a periodic run in one pass (see module docstring)."""
+    """Read and score a periodic run in one pass (see module docstring); with `metrics_csv`
+    every period's row is written there as it is scored (the file appears when the run is read)."""
     stream = open_run(path, namespace)
     if bf.PERIOD_START not in stream.wanted.values():
         raise BagFormatError(f"{path}: no `period_start` topic: not a periodic run")
-    analysis = RunStreamAnalysis(stream.record, last_n)
-    for name, stamp, value in stream.messages(progress):
-        analysis.feed(name, stamp, value)
-    return analysis.finish()
+    rows_to = None if metrics_csv is None else Path(metrics_csv)
+    analysis = RunStreamAnalysis(stream.record, last_n, metrics_csv=rows_to)
+    try:
+        for name, stamp, value in stream.messages(progress):
+            analysis.feed(name, stamp, value)
+        return analysis.finish()
+    except BaseException:
+        analysis.log.abandon()
+        raise
 
 
 def is_periodic(path: str | Path, namespace: str | None = None) -> bool:

@@ -17,10 +17,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..analysis.bag_reader import BagFormatError, RunRecord, read_run
+from ..analysis.bag_reader import BagFormatError, RunRecord, bag_name, read_run
 from ..analysis.identification_view import analyse_identification
 from ..analysis.periods import RunAnalysis
-from ..analysis.report import Report, write_identification_report, write_run_report
+from ..analysis.report import (
+    METRICS_CSV,
+    METRICS_CSV_B,
+    Report,
+    write_identification_report,
+    write_run_report,
+)
 from ..analysis.run_stream import is_periodic, stream_run
 from ..core.errors import PumpConfigError
 from ..core.paths import repo_root
@@ -71,17 +77,20 @@ def load(path: Path, namespace: str | None, quiet: bool) -> RunRecord:
     return record
 
 
-def load_periodic(path: Path, namespace: str | None, quiet: bool, last_n: int) -> RunAnalysis:
-    """Score a periodic run as its bag streams, with progress for large ones."""
-    analysis = stream_run(path, last_n, progress=_progress(path, quiet), namespace=namespace)
+def load_periodic(
+    path: Path, namespace: str | None, quiet: bool, last_n: int, metrics_csv: Path
+) -> RunAnalysis:
+    """Score a periodic run as its bag streams (each period's row straight into metrics_csv),
+    with progress for large ones."""
+    analysis = stream_run(path, last_n, _progress(path, quiet), namespace, metrics_csv)
     _warn_truncated(analysis.record)
     return analysis
 
 
-def default_output(record: RunRecord, compare: RunRecord | None) -> Path:
+def default_output(bag: Path, compare: Path | None) -> Path:
     """reports/<bag>[_vs_<bag>] in the checkout, else in the working directory."""
     root = repo_root() or Path.cwd()
-    name = record.name + (f"_vs_{compare.name}" if compare is not None else "")
+    name = bag_name(bag) + (f"_vs_{bag_name(compare)}" if compare is not None else "")
     return root / "reports" / name
 
 
@@ -95,24 +104,25 @@ def run(args: argparse.Namespace) -> Report:
                 f"{record.path}: --compare works on periodic runs; this is an identification run"
             )
         analysis = analyse_identification(record)
-        out = Path(args.out) if args.out else default_output(record, None)
+        out = Path(args.out) if args.out else default_output(bag, None)
         report = write_identification_report(analysis, out)
         for key, value in analysis.summary().items():
             print(f"{key:>22}: {value:.5g}")
         return report
-    analysis = load_periodic(bag, args.namespace, args.quiet, args.last)
+    compare = Path(args.compare) if args.compare else None
+    out = Path(args.out) if args.out else default_output(bag, compare)
+    analysis = load_periodic(bag, args.namespace, args.quiet, args.last, out / METRICS_CSV)
     compared = None
-    if args.compare:
-        compared = load_periodic(Path(args.compare), args.namespace, args.quiet, args.last)
+    if compare is not None:
+        compared = load_periodic(compare, args.namespace, args.quiet, args.last, out / METRICS_CSV_B)
     record, other = analysis.record, compared.record if compared is not None else None
-    out = Path(args.out) if args.out else default_output(record, other)
     if args.foxglove:
         from ..analysis.foxglove_view import write_bag_view
 
         print(f"foxglove view: {write_bag_view(load(bag, args.namespace, args.quiet), args.foxglove)}")
     report = write_run_report(analysis, out, compared)
     summary = analysis.summary()
-    print(f"{record.name}: last {analysis.last_n} of {len(analysis.metrics)} periods")
+    print(f"{record.name}: last {analysis.last_n} of {analysis.period_count} periods")
     for key in (
         "mean_pct",
         "max_pct",
