@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pulsatile_pump.analysis.bag_reader import read_run
-from pulsatile_pump.analysis.periods import METRIC_FIELDS, analyse_run
-from pulsatile_pump.analysis.run_stream import stream_run
+from pulsatile_pump.analysis.period_log import MAX_BINS, TRACED, ErrorTrace
+from pulsatile_pump.analysis.periods import METRIC_FIELDS, PeriodMetrics, analyse_run
+from pulsatile_pump.analysis.report import write_metrics_csv
+from pulsatile_pump.analysis.run_stream import RECENT_ROWS, stream_run
 from pulsatile_pump.analysis.sample_bags import write_paper_mode_run
 from pulsatile_pump.bag.mcap_bag import BagWriter, bag_files, qos_profile_dict
 from rosbags.highlevel import AnyReader
@@ -75,7 +77,7 @@ def test_streaming_peak_memory_does_not_grow_with_the_run(tmp_path):
     print(f"\npeak traced MiB, 15 -> 120 periods: streaming {streamed[0] / 2**20:.1f} -> "
           f"{streamed[1] / 2**20:.1f}, in memory {in_memory[0] / 2**20:.1f} -> {in_memory[1] / 2**20:.1f}")
     assert in_memory[1] > 4 * in_memory[0]  # the measurement sees a bag held whole
-    # 105 more periods: their metrics rows (152 bytes each) and nothing that scales with samples
+    # 105 more periods: nothing kept per period (the rows go out, period_log) nor per sample
     assert streamed[1] - streamed[0] < 1 * 2**20
 
 
@@ -103,3 +105,59 @@ def test_sample_blocks_decoded_from_cdr_equal_the_generic_deserializer(paper_bag
             data=np.array([3.0, 3.0])),
         "std_msgs/msg/Float64MultiArray")
     assert sample_block_from_cdr(bytes(period_start)) is None  # not a block: the generic way
+
+
+def _rows(path: Path) -> np.ndarray:
+    return np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+def test_streamed_rows_go_to_the_csv_and_the_kept_state_does_not_grow_with_the_periods(tmp_path):
+    short = write_paper_mode_run(tmp_path / "short", periods=RECENT_ROWS // 2)
+    long = write_paper_mode_run(tmp_path / "long", periods=RECENT_ROWS + 25)
+    kept = {}
+    for bag in (short, long):
+        csv_path = tmp_path / f"{bag.name}.csv"
+        streamed = stream_run(bag, last_n=5, metrics_csv=csv_path)
+        whole = analyse_run(read_run(bag), last_n=5)
+        # every period's row is in the file, as the in-memory analysis writes it
+        write_metrics_csv(whole, tmp_path / f"{bag.name}_whole.csv")
+        np.testing.assert_array_equal(_rows(csv_path), _rows(tmp_path / f"{bag.name}_whole.csv"))
+        assert streamed.period_count == len(whole.metrics) == _rows(csv_path).shape[0]
+        assert streamed.summary() == whole.summary()
+        kept[bag.name] = (len(streamed.metrics), len(streamed.error_trace()), len(streamed.periods))
+    # the rows kept in memory stop at RECENT_ROWS; the trace holds a bin per period (< MAX_BINS)
+    assert kept["short"] == (RECENT_ROWS // 2, RECENT_ROWS // 2, 3)
+    assert kept["long"] == (RECENT_ROWS, RECENT_ROWS + 25, 3)
+
+
+def _metrics(index: int, rng: np.random.Generator) -> PeriodMetrics:
+    values = dict.fromkeys(METRIC_FIELDS, 0.0)
+    values.update(period_index=index, start_time_s=float(index), max_pct=rng.uniform(1, 9),
+                  mean_pct=rng.uniform(0, 2))
+    return PeriodMetrics(**values)
+
+
+def test_error_trace_has_at_most_max_bins_whatever_the_number_of_periods():
+    rng = np.random.default_rng(3)
+    for periods in (MAX_BINS // 2, MAX_BINS, 5 * MAX_BINS + 7):
+        trace = ErrorTrace.of(_metrics(i, rng) for i in range(periods))
+        bins = trace.bins()
+        assert len(trace) <= MAX_BINS and bins.period_index.size == len(trace)
+        assert trace.width * len(trace) >= periods > trace.width * (len(trace) - 1)
+    assert ErrorTrace.of(_metrics(i, rng) for i in range(MAX_BINS)).width == 1  # a point per period
+
+
+def test_error_trace_bins_are_the_min_mean_and_max_of_their_periods():
+    rng = np.random.default_rng(4)
+    rows = [_metrics(i, rng) for i in range(37)]
+    trace = ErrorTrace.of(rows, max_bins=8)
+    bins = trace.bins()
+    assert trace.width == 8 and len(trace) == 5  # 37 periods: 4 full bins of 8 and one of 5
+    for name in TRACED:
+        values = np.array([getattr(r, name) for r in rows])
+        for number in range(len(trace)):
+            chunk = values[number * 8 : (number + 1) * 8]
+            assert bins.low[name][number] == chunk.min() and bins.high[name][number] == chunk.max()
+            assert bins.mean[name][number] == pytest.approx(chunk.mean(), rel=1e-12)
+    np.testing.assert_allclose(bins.period_index[:4], [3.5, 11.5, 19.5, 27.5])
+    assert bins.period_index[4] == 34.0

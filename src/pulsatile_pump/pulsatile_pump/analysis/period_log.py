@@ -104,8 +104,9 @@ class ErrorTrace:
         return TraceBins(centre, self.width, low, mean, high)
 
     @classmethod
-    def of(cls, metrics: Iterable[PeriodMetrics]) -> ErrorTrace:
-        trace = cls()
+    def of(cls, metrics: Iterable[PeriodMetrics], max_bins: int = MAX_BINS) -> ErrorTrace:
+        """The trace of rows held in memory (an analysis that is not streamed)."""
+        trace = cls(max_bins)
         for row in metrics:
             trace.add(row)
         return trace
