@@ -14,8 +14,9 @@ Every run reports the flow in the loop (true flow, before the sensor) beside the
 (mean over the recorded periods, from sim_pump's and the supervisor's reports).
 
     nice -n 10 python bench/recording.py --part speeds
-    nice -n 10 python bench/recording.py --part day [--hours 24] [--bag DIR]
+    nice -n 10 python bench/recording.py --part day [--hours 24] [--workdir DIR]
     nice -n 10 python bench/recording.py --part kill
+    nice -n 10 python bench/recording.py --part analyze --bag DIR/day_24h   # a kept day bag again
 Uses ROS_DOMAIN_ID BENCH_RECORDING_DOMAIN (default 172), loopback only.
 """
 
@@ -28,7 +29,6 @@ from pathlib import Path
 sys.path = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 import argparse  # noqa: E402
-import contextlib  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import resource  # noqa: E402
@@ -274,13 +274,24 @@ def part_day(workdir: Path, hours: float) -> dict:
         "rss_samples": len(memory.samples),
     }
     merge_results("day", day)
-    day["analyze_whole"] = analyze_once(bag, workdir / "report_day")
-    first_hour = workdir / "day_first_hour"
-    first_hour.mkdir(exist_ok=True)
-    with contextlib.suppress(FileExistsError):
-        os.link(files[0], first_hour / files[0].name)
-    day["analyze_first_hour_file"] = analyze_once(files[0], workdir / "report_day_h1")
-    day["analyze_peak_rss_mib"] = day["analyze_whole"]["analyze_peak_rss_mib"]
+    day.update(analyze_day(bag, workdir))
+    merge_results("day", day)
+    return day
+
+
+def analyze_day(bag: Path, workdir: Path) -> dict:
+    """`analyze` of the whole day bag and of its first hourly file: peak RSS and time of each."""
+    whole = analyze_once(bag, workdir / "report_day")
+    first_hour = analyze_once(bag_files(bag)[0], workdir / "report_day_h1")
+    return {"analyze_whole": whole, "analyze_first_hour_file": first_hour,
+            "analyze_peak_rss_mib": whole["analyze_peak_rss_mib"]}
+
+
+def part_analyze(bag: Path, workdir: Path) -> dict:
+    """Only the analysis of a day bag kept by an earlier `--part day --workdir` (the run itself
+    takes an hour or more): merged into the `day` results."""
+    data = json.loads(OUT.read_text()) if OUT.exists() else {}
+    day = {**data.get("day", {}), **analyze_day(bag, workdir)}
     merge_results("day", day)
     return day
 
@@ -326,10 +337,11 @@ def print_table(rows: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--part", choices=("speeds", "day", "kill", "all"), default="all")
+    parser.add_argument("--part", choices=("speeds", "day", "kill", "analyze", "all"), default="all")
     parser.add_argument("--hours", type=float, default=24.0)
     parser.add_argument("--short-s", type=int, default=30, help="simulated s of the 1x run (10x: ten times)")
     parser.add_argument("--workdir", default="", help="keep bags here (default a temporary folder)")
+    parser.add_argument("--bag", default="", help="--part analyze: the day bag to analyse")
     args = parser.parse_args(argv)
     os.environ["ROS_DOMAIN_ID"] = os.environ.get("BENCH_RECORDING_DOMAIN", "172")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -345,6 +357,11 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(part_kill(workdir), indent=2))
         if args.part in ("day", "all"):
             print(json.dumps(part_day(workdir, args.hours), indent=2))
+        if args.part == "analyze":
+            if not args.bag:
+                parser.error("--part analyze needs --bag DIR (a day bag kept with --workdir)")
+            result = part_analyze(Path(args.bag), workdir)
+            print(json.dumps({k: result[k] for k in ("analyze_whole", "analyze_first_hour_file")}, indent=2))
     print(f"wrote {OUT}")
     return 0
 
