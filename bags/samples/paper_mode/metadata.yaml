@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 21000000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 974
+  message_count: 984
   topics_with_message_count:
   - topic_metadata:
       name: /flow
@@ -270,7 +270,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
-    message_count: 69
+    message_count: 79
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -281,7 +281,7 @@ rosbag2_bagfile_information:
       nanoseconds_since_epoch: 0
     duration:
       nanoseconds: 21000000000
-    message_count: 974
+    message_count: 984
   custom_data:
     pulsatile_pump.version: 0.1.0
     pulsatile_pump.namespace: /
@@ -378,17 +378,18 @@ rosbag2_bagfile_information:
       \    cutoff_hz: 10.0\n      damping: 0.7\n/**/run_to_run_supervisor:\n  ros__parameters:\n\
       \    controller: paper         # paper (feed-forward + run-to-run), inversion\
       \ or ilc (learning)\n    update_mode: auto         # offset for paper mode (table\
-      \ once, offset per period), else table\n    table_rate_hz: 1000.0\n    feedforward:\n\
-      \      mode: paper\n      cutoff_hz: 10.0\n      damping: 0.7\n    run_to_run:\n\
-      \      gamma_counts_per_lpm: 5.0\n/**/bag_recorder:\n  ros__parameters:\n  \
-      \  use_sim_time: true        # bag times on the rig's sample clock (/clock from\
-      \ sim_pump)\n    chunk_size_bytes: 32768\n    flush_period_s: 0.25\n    compression:\
-      \ zstd\n# Used with run_graph --sim-sensor: sim_pump puts out the sensor's volts\
-      \ and the sync pulse on\n# sim/analog and flow_sensor (source sim) turns them\
-      \ into flow and period_start, as on the rig.\n/**/flow_sensor:\n  ros__parameters:\n\
-      \    source: sim\n    sample_rate_hz: 1000.0\n    block_size: 50\n    scale_lpm_per_volt:\
-      \ 0.5   # must match sim_pump analog.* below\n    offset_lpm: 0.1\n    sync_threshold_volts:\
-      \ 2.5\n"
+      \ once, offset per period), else table\n    ilc:\n      update_delay_periods:\
+      \ 0 # lockstep waits for each update; run_graph sets 1 for --mode realtime\n\
+      \    table_rate_hz: 1000.0\n    feedforward:\n      mode: paper\n      cutoff_hz:\
+      \ 10.0\n      damping: 0.7\n    run_to_run:\n      gamma_counts_per_lpm: 5.0\n\
+      /**/bag_recorder:\n  ros__parameters:\n    use_sim_time: true        # bag times\
+      \ on the rig's sample clock (/clock from sim_pump)\n    chunk_size_bytes: 32768\n\
+      \    flush_period_s: 0.25\n    compression: zstd\n# Used with run_graph --sim-sensor:\
+      \ sim_pump puts out the sensor's volts and the sync pulse on\n# sim/analog and\
+      \ flow_sensor (source sim) turns them into flow and period_start, as on the\
+      \ rig.\n/**/flow_sensor:\n  ros__parameters:\n    source: sim\n    sample_rate_hz:\
+      \ 1000.0\n    block_size: 50\n    scale_lpm_per_volt: 0.5   # must match sim_pump\
+      \ analog.* below\n    offset_lpm: 0.1\n    sync_threshold_volts: 2.5\n"
     file:sim_rig.yaml: "# Default simulated rig: the paper plant P(s) = 4617/((s+2.932)(s^2+2.6s+1580))\
       \ (Drost et al. eq. 6)\n# and the nonlinearity p = (0.6, 0.05, 1, 0): about\
       \ 1.57 l/min at duty 1.\n# Simulated rig: `plant` is the TRUE plant (not the\

@@ -24,6 +24,7 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from ..bag.mcap_bag import BagWriter, qos_profile_dict
 from ..core.closed_loop import PeriodicController, run_closed_loop
 from ..core.control.paper_mode import PaperModeController
 from ..core.model import PumpModel
@@ -64,16 +65,26 @@ def contract_qos(topic: str) -> Qos:
 class ContractBagWriter:
     """Writes the contract's topics into a new rosbag2 directory (MCAP, zstd chunks).
 
-    Times are rig times in seconds; the bag (log) time is EPOCH_NS plus that time.
+    Times are rig times in seconds; the bag (log) time is EPOCH_NS plus that time. By default
+    through rosbags' Writer, which takes messages in any order; with `as_recorder` through the
+    recorder's own writer (bag.mcap_bag.BagWriter: each channel's topic_type_hash and QoS,
+    the `rosbag2` metadata record, 32 KiB chunks), which the readers take in file order, so
+    the messages must come in log-time order (refused otherwise).
     """
 
-    def __init__(self, path: str | Path, namespace: str = "", compress: bool = True):
+    def __init__(
+        self, path: str | Path, namespace: str = "", compress: bool = True, as_recorder: bool = False
+    ):
         self.path = Path(path)
         self.namespace = namespace.strip("/")
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        if compress:
-            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        compression = "zstd" if compress else "none"
+        self._recorder = BagWriter(self.path, compression=compression) if as_recorder else None
+        self._last_ns = 0
+        if self._recorder is None:
+            self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+            if compress:
+                self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._connections: dict[str, Any] = {}
         types = self.typestore.types
         self._array = types[bf.FLOAT64_MULTI_ARRAY]
@@ -83,28 +94,50 @@ class ContractBagWriter:
         self._string = types[bf.STRING]
 
     def __enter__(self) -> ContractBagWriter:
-        self._writer.open()
+        if self._recorder is None:
+            self._writer.open()
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
+        if self._recorder is not None:
+            self._recorder.close()
+        elif exc_type is None:
             self._writer.close()
         else:
             self._writer.abort()
 
     def set_parameters(self, parameters: Mapping[str, Any]) -> None:
         """Store the run's parameters in metadata.yaml custom_data (YAML text)."""
-        self._writer.set_custom_data(bf.CUSTOM_DATA_PARAMETERS_KEY, yaml.safe_dump(dict(parameters)))
+        text = yaml.safe_dump(dict(parameters))
+        if self._recorder is not None:
+            self._recorder.custom_data[bf.CUSTOM_DATA_PARAMETERS_KEY] = text
+        else:
+            self._writer.set_custom_data(bf.CUSTOM_DATA_PARAMETERS_KEY, text)
 
     def _write(self, topic: str, message: Any, log_time_s: float) -> None:
         name = f"/{self.namespace}/{topic}" if self.namespace else f"/{topic}"
         msgtype = bf.TOPIC_TYPES[topic]
         if name not in self._connections:
-            self._connections[name] = self._writer.add_connection(
-                name, msgtype, typestore=self.typestore, offered_qos_profiles=[contract_qos(topic)]
-            )
+            self._connections[name] = self._add_topic(name, topic, msgtype)
         raw = self.typestore.serialize_cdr(message, msgtype)
-        self._writer.write(self._connections[name], EPOCH_NS + round(log_time_s * 1e9), raw)
+        log_time_ns = EPOCH_NS + round(log_time_s * 1e9)
+        if self._recorder is not None:
+            if log_time_ns < self._last_ns:
+                raise ValueError(f"{name}: log time {log_time_ns} ns before the previous message's "
+                                 f"{self._last_ns} ns: the recorder's writer takes them in log-time order")
+            self._last_ns = log_time_ns
+            self._recorder.write(self._connections[name], log_time_ns, raw)
+        else:
+            self._writer.write(self._connections[name], log_time_ns, raw)
+
+    def _add_topic(self, name: str, topic: str, msgtype: str) -> Any:
+        qos = contract_qos(topic)
+        if self._recorder is not None:
+            latched = qos.durability == QosDurability.TRANSIENT_LOCAL
+            return self._recorder.add_topic(name, msgtype, qos_profile_dict(True, latched, qos.depth))
+        return self._writer.add_connection(
+            name, msgtype, typestore=self.typestore, offered_qos_profiles=[qos]
+        )
 
     def _multi_array(self, dims: Sequence[tuple[str, int, int]], data: np.ndarray) -> Any:
         layout = self._layout(
@@ -289,7 +322,7 @@ def write_identification_run(
         "segments": segments,
         **{k: v for k, v in rig.config.to_parameters("rig.").items()},
     }
-    with ContractBagWriter(path, namespace) as writer:
+    with ContractBagWriter(path, namespace, as_recorder=True) as writer:
         writer.set_parameters(params)
         writer.text(bf.PARAMETERS, yaml.safe_dump(params), t0)
         writer.text(bf.MODEL, model_yaml_text(model), t0)
