@@ -236,7 +236,7 @@ def test_run_graph_command_stops_cleanly_on_ctrl_c(ros_env, tmp_path):
     import signal
     import subprocess
     import sys
-    import time
+    import threading
 
     bag = tmp_path / "ctrl_c"
     proc = subprocess.Popen(
@@ -256,16 +256,27 @@ def test_run_graph_command_stops_cleanly_on_ctrl_c(ros_env, tmp_path):
         stderr=subprocess.STDOUT,
         text=True,
     )
+    lines: list[str] = []
+    scored = threading.Event()  # run_graph printed the row of period 2: 3 s of flow went by
+
+    def read_output() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            fields = line.split()
+            if fields and fields[0].isdigit() and int(fields[0]) >= 2:
+                scored.set()
+
+    reader = threading.Thread(target=read_output, daemon=True)
+    reader.start()
     try:
-        deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline and not any((bag.parent / "ctrl_c_logs").glob("sim_pump.log")):
-            time.sleep(0.2)
-        time.sleep(6.0)  # a few periods in real time
+        assert scored.wait(240.0), "".join(lines)  # a guard only: the rows come a second apart
         proc.send_signal(signal.SIGINT)
-        output, _ = proc.communicate(timeout=60)
+        proc.wait(timeout=120)
+        reader.join(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
+    output = "".join(lines)
     assert "all nodes down (clean)" in output, output
     assert "Traceback" not in output, output
     assert not _processes_mentioning(str(bag)), "a node outlived run_graph"
