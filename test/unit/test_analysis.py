@@ -292,7 +292,7 @@ def test_cut_identification_bag_falls_back_to_the_recorded_model(tmp_path):
     cut = tmp_path / "cut"
     shutil.copytree(bag, cut)
     mcap = next(cut.glob("*.mcap"))
-    os.truncate(mcap, int(mcap.stat().st_size * 0.75))  # after the first of two chunks
+    os.truncate(mcap, int(mcap.stat().st_size * 0.5))  # in the staircase: lead-in and steps cut off
     analysis = analyse_identification(read_run(cut))
     assert analysis.record.truncated
     assert analysis.model_source.startswith("model recorded")

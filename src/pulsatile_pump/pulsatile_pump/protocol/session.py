@@ -26,6 +26,19 @@ from .table import table_crc
 MAX_CONSECUTIVE_TIMEOUTS = 3
 
 
+def add_counts(totals: dict[str, object], counts: dict[str, object]) -> dict[str, object]:
+    """Add a closed port's counters into the totals of the ports before it: numbers add, and
+    per-kind tables (nacks, rx_errors by reason) add kind by kind, so the errors that made a
+    port be dropped stay in `previous_ports`. Returns totals (changed in place)."""
+    for key, value in counts.items():
+        if isinstance(value, dict):
+            table = totals.setdefault(key, {})
+            add_counts(table, value)  # type: ignore[arg-type]
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            totals[key] = totals.get(key, 0) + value  # type: ignore[operator]
+    return totals
+
+
 @dataclass(frozen=True)
 class Limits:
     """Limits the firmware enforces (q15 duty, q15 per second, ms)."""
@@ -196,9 +209,7 @@ class PumpSession:
     def _close_link(self) -> None:
         link, self._link = self._link, None
         if link is not None:
-            for key, value in link.counters.as_dict().items():
-                if isinstance(value, int):
-                    self._link_totals[key] = int(self._link_totals.get(key, 0)) + value
+            add_counts(self._link_totals, link.counters.as_dict())
             link.close()
         self.connected = False
 
