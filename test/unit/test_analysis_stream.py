@@ -161,3 +161,24 @@ def test_error_trace_bins_are_the_min_mean_and_max_of_their_periods():
             assert bins.mean[name][number] == pytest.approx(chunk.mean(), rel=1e-12)
     np.testing.assert_allclose(bins.period_index[:4], [3.5, 11.5, 19.5, 27.5])
     assert bins.period_index[4] == 34.0
+
+
+def test_a_bag_read_record_by_record_is_put_in_log_order_holding_one_window():
+    from pulsatile_pump.analysis.bag_reader import REORDER_WINDOW_NS, _in_log_order, _RawMessage
+
+    step_ns = 1_000_000  # a message per ms, each written up to 3 ms away from its stamp
+    jitter = np.random.default_rng(5).integers(-3, 4, 20_000) * step_ns
+    pulled = []
+
+    def written():
+        for number, offset in enumerate(jitter):
+            pulled.append(number)
+            yield _RawMessage("/flow", "std_msgs/msg/Float64MultiArray", number * step_ns + int(offset), b"")
+
+    stream = _in_log_order(written())
+    first = next(stream)
+    held = len(pulled) - 1
+    times = [first.log_time_ns, *(m.log_time_ns for m in stream)]
+    assert times == sorted(times) and len(times) == jitter.size
+    # the first message came out once one window of later ones was read, not the whole file
+    assert held <= REORDER_WINDOW_NS // step_ns + 10 < jitter.size

@@ -297,53 +297,88 @@ def _chunk_messages(
         pos += 9 + length
 
 
+REORDER_WINDOW_NS = 1_000_000_000
+"""How far (log time) a message may come after a later-stamped one in a file: writers write a
+message about when it is stamped (the recorder in log-time order; a generator may put a table
+a few ms before the metrics it wrote first). A bag read record by record is put back in
+log-time order through a heap of this window, not by holding it whole."""
+
+
 class _SalvageSource(_Source):
-    """MCAP files read record by record; stops cleanly at a record cut short by a crash."""
+    """MCAP files read record by record; stops cleanly at a record cut short by a crash.
+
+    Two passes, neither holding the messages: the first finds the topics, counts and where each
+    file is cut; the second yields the messages (each file in log-time order within
+    REORDER_WINDOW_NS, the files merged by log time)."""
 
     def __init__(self, files: list[Path], reason: str):
         self.files = files
-        self._records: list[_RawMessage] = []
         topics: dict[str, str] = {}
         counts: dict[str, int] = {}
         notes = [f"read record by record ({reason})"]
         truncated = False
         for path in files:
-            schemas: dict[int, str] = {}
-            channels: dict[int, tuple[str, str]] = {}
-            kept = 0
-            with path.open("rb") as handle:
-                reader = StreamReader(handle, record_size_limit=1 << 30)
-                try:
-                    for record in reader.records:
-                        if isinstance(record, Schema):
-                            schemas[record.id] = record.name
-                        elif isinstance(record, Channel):
-                            msgtype = schemas.get(record.schema_id, "")
-                            channels[record.id] = (record.topic, msgtype)
-                            topics[record.topic] = msgtype
-                        elif isinstance(record, Message) and record.channel_id in channels:
-                            topic, msgtype = channels[record.channel_id]
-                            self._records.append(_RawMessage(topic, msgtype, record.log_time, record.data))
-                            counts[topic] = counts.get(topic, 0) + 1
-                            kept += 1
-                except (McapError, struct.error, EOFError, ValueError) as exc:
-                    truncated = True
-                    notes.append(
-                        f"{path.name} ends inside a record ({type(exc).__name__}): kept the "
-                        f"{kept} messages of its complete chunks, up to byte {handle.tell()}"
-                    )
+            kept, cut = 0, []
+            for message in self._file_messages(path, None, topics, cut):
+                counts[message.topic] = counts.get(message.topic, 0) + 1
+                kept += 1
+            if cut:
+                truncated = True
+                notes.append(f"{path.name} ends inside a record ({cut[0]}): kept the {kept} messages "
+                             f"of its complete chunks, up to byte {cut[1]}")
         super().__init__(topics, counts)
         self.truncated = truncated
         self.notes = notes
-        self._records.sort(key=lambda m: m.log_time_ns)
+
+    @staticmethod
+    def _file_messages(
+        path: Path, wanted: set[str] | None, topics: dict[str, str], cut: list | None = None
+    ) -> Iterator[_RawMessage]:
+        """The file's complete messages in file order; a cut fills `cut` with (error, byte)."""
+        schemas: dict[int, str] = {}
+        channels: dict[int, tuple[str, str]] = {}
+        with path.open("rb") as handle:
+            reader = StreamReader(handle, record_size_limit=1 << 30)
+            try:
+                for record in reader.records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record.name
+                    elif isinstance(record, Channel):
+                        msgtype = schemas.get(record.schema_id, "")
+                        channels[record.id] = (record.topic, msgtype)
+                        topics[record.topic] = msgtype
+                    elif isinstance(record, Message) and record.channel_id in channels:
+                        topic, msgtype = channels[record.channel_id]
+                        if wanted is None or topic in wanted:
+                            yield _RawMessage(topic, msgtype, record.log_time, record.data)
+            except (McapError, struct.error, EOFError, ValueError) as exc:
+                if cut is not None:
+                    cut[:] = [type(exc).__name__, handle.tell()]
 
     def messages(self, wanted: set[str], progress: ProgressCallback | None) -> Iterator[_RawMessage]:
-        selected = [m for m in self._records if m.topic in wanted]
-        step = max(len(selected) // 100, 1)
-        for done, message in enumerate(selected, 1):
+        total = max(sum(n for t, n in self.counts.items() if t in wanted), 1)
+        step = max(total // 100, 1)
+        streams = [_in_log_order(self._file_messages(p, wanted, {})) for p in self.files]
+        merged = heapq.merge(*streams, key=lambda m: m.log_time_ns)
+        for done, message in enumerate(merged, 1):
             if progress is not None and done % step == 0:
-                progress(done / len(selected))
+                progress(min(done / total, 1.0))
             yield message
+
+
+def _in_log_order(
+    messages: Iterator[_RawMessage], window_ns: int = REORDER_WINDOW_NS
+) -> Iterator[_RawMessage]:
+    """Messages sorted by log time (stable), holding those of the last window_ns only."""
+    heap: list[tuple[int, int, _RawMessage]] = []
+    newest = None
+    for number, message in enumerate(messages):
+        heapq.heappush(heap, (message.log_time_ns, number, message))
+        newest = message.log_time_ns if newest is None else max(newest, message.log_time_ns)
+        while heap[0][0] < newest - window_ns:
+            yield heapq.heappop(heap)[2]
+    while heap:
+        yield heapq.heappop(heap)[2]
 
 
 def _open_source(path: Path) -> _Source:
