@@ -6,7 +6,8 @@ The programme (a short one: 4 staircase levels held 5 s, one step amplitude, 3 s
 27 s, 27 firmware tables) goes out as one `play_once_table`; the bridge feeds it to the
 firmware as a chained play-once; identify lines it up with the measured flow (cross-correlation,
 DAQ clock). The model must match the core's identify_rig on the same plant, noise and programme
-within bench/identification.py's tolerances, with as many poles. Timing is the firmware's simulated clock.
+within bench/identification.py's tolerances, with the same structure (poles and
+zeros). Timing is the firmware's simulated clock.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import simharness
-import yaml
 from twin_helpers import twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
@@ -28,28 +28,18 @@ STEADY_TOLERANCE_LPM = 0.0075
 """0.5 % of 1.5 l/min: bench/identification.py's steady-state map goal."""
 
 
-def short_programme(path) -> None:
-    """config/identification.yaml with fewer levels, one step amplitude and a shorter PRBS."""
-    from pulsatile_pump.core.paths import config_file
-
-    data = yaml.safe_load(config_file("identification.yaml").read_text())
-    ident = data["/**"]["ros__parameters"]["identification"]
-    ident["staircase"].update(levels_duty=[0.1, 0.3, 0.5, 0.8], weights=[0.5, 5.0, 1.0, 1.0],
-                              table_hold_s=5.0)
-    ident["steps"].update(amplitudes_duty=[0.08], hold_s=1.0, prbs_s=3.0)
-    path.write_text(yaml.safe_dump(data))
-
-
 @pytest.fixture(scope="module")
 def through_twin(firmware_built, tmp_path_factory):
+    from pulsatile_pump.testing.short_programme import write_short_programme
     from pulsatile_pump.twin.identification import identify_through_twin
 
     work = tmp_path_factory.mktemp("identify_twin")
     config = work / "identification.yaml"
-    short_programme(config)
+    write_short_programme(config)
     with twin_domain(66):
         run = identify_through_twin(work, config, ["--seed", str(SEED)])
-    print(f"identify through the twin: {run.wall_s:.0f} s wall")
+    print(f"identify through the twin: {run.wall_s:.0f} s wall; {run.report['structure']}")
+    print(*(x for x in run.stderr.splitlines() if "lined up" in x), sep="\n")
     return run, config
 
 
@@ -93,9 +83,9 @@ def test_model_through_the_firmware_matches_identify_rig(through_twin):
     for name, goal in GOALS_PERCENT.items():
         reference = core.dynamics.parameters[name]
         assert abs(100.0 * (through[name] - reference) / reference) <= goal, (name, through[name], reference)
-    # the poles as identify_rig's; a zero may come on top: the DAQ samples a fraction of a PWM
-    # period after its start, a lead the zero-order-hold model can only fit with one (docs/twin.md)
-    assert report["structure"].startswith(f"{core.dynamics.structure.poles} poles"), report["structure"]
+    # the structure as identify_rig's: the DAQ samples a fraction of a PWM period after its start,
+    # a lead the fit took for a zero until identify read the flow on the programme's grid
+    assert report["structure"] == core.report["structure"], (report["structure"], core.report["structure"])
     model = PumpModel.load(run.model_file)
     duty = np.array([0.2, 0.4, 0.6, 0.8])
     assert np.max(np.abs(model.steady_flow(duty) - core.model.steady_flow(duty))) <= STEADY_TOLERANCE_LPM

@@ -37,8 +37,11 @@ def test_start_and_clock_rate_recovered(programme, ppm):
     assert wrong < 0.01  # only samples at edges, a sample off (PRBS: an edge every 20 samples)
 
 
-def test_a_sync_mark_near_the_correlation_fixes_the_start_others_are_ignored(programme):
+def test_a_sync_mark_near_the_correlation_bounds_the_start_others_are_ignored(programme):
+    """The mark is the first flow sample at or after the start: the start lies in the sample
+    before it, between samples where the correlation peaks (here a whole sample: the mark)."""
     table, model = programme
     flow, played = recording(table, model, start=800, pump_clock_ppm=0.0, seed=1)
     aligned = line_up(table, RATE_HZ, flow, model, marks=[100, 800, 1800])
-    assert aligned.start == 800.0 and np.array_equal(aligned.duty, played)
+    assert 799.0 <= aligned.start <= 800.0 and 800.0 - aligned.start < 0.25
+    assert np.array_equal(aligned.duty, played)

@@ -34,7 +34,7 @@ from ..core.identification import (
     identify_rig,
     programme_table,
 )
-from ..core.identification.alignment import line_up
+from ..core.identification.alignment import line_up, on_programme_grid
 from ..core.identification.figures import write_figures
 from ..core.identification.programme import trim_idle
 from ..core.model import Actuator, PumpModel
@@ -119,8 +119,9 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
             raise IdentificationError(str(exc)) from None
         # a rig that does not report its duty: line the played table up with the flow
         flow_t, flow, table = read_flow_and_table(args.from_bag, args.namespace)
-        t, duty, flow = trim_to_programme(flow_t, aligned_duty(table, flow_t, flow), flow)
-        return fit_from_data(t, duty, flow, config, Actuator(), sensor=known_sensor(args))
+        sensor = known_sensor(args)
+        t, duty, flow = trim_to_programme(*lined_up(table, flow_t, flow, sensor=sensor))
+        return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor)
     if record.duty.size == 0:
         raise IdentificationError(
             f"{args.from_bag}: no `duty_applied` samples: cannot line the flow up with the input"
@@ -135,18 +136,20 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
 
 def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> IdentificationResult:
     """Publish the programme on `play_once_table`, collect `flow`, line the programme up with it."""
+    sensor = known_sensor(args)
     t, duty, flow = collect_from_graph(config, args.rate_hz, args.namespace or "", args.timeout_s,
-                                       ProgressPrinter(args.quiet, "lab"))
-    return fit_from_data(t, duty, flow, config, Actuator(), sensor=known_sensor(args))
+                                       ProgressPrinter(args.quiet, "lab"), sensor)
+    return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor)
 
 
 def collect_from_graph(
     config: IdentificationConfig, rate_hz: float, namespace: str, timeout_s: float, progress: ProgressPrinter,
+    sensor: SensorDynamics | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Play the programme once through a running graph; returns (t s, duty, flow l/min) per sample.
 
-    The duty of each flow sample is the known programme lined up with the measured flow by
-    cross-correlation (`aligned_duty`), on the flow's own clock: on a rig the flow carries the
+    The known programme is lined up with the measured flow by cross-correlation (`lined_up`)
+    and the flow read on the programme's grid (the pump's clock): on a rig the flow carries the
     DAQ's clock and `duty_applied` the firmware's (one value per 0.1 s status poll, another
     origin, up to 0.5 % rate apart), so `duty_applied` only tells how far the playback got.
     """
@@ -216,7 +219,7 @@ def collect_from_graph(
     order = np.argsort(flow_t, kind="stable")
     flow_t, flow = flow_t[order], flow[order]
     marks = np.searchsorted(flow_t, np.asarray(marks_s) - 1e-9)  # first flow sample at or after each
-    return trim_to_programme(flow_t, aligned_duty(table, flow_t, flow, marks[marks < flow_t.size]), flow)
+    return trim_to_programme(*lined_up(table, flow_t, flow, marks[marks < flow_t.size], sensor, rate_hz))
 
 
 FLOW_BEFORE_PROGRAMME_S = 1.0
@@ -283,21 +286,24 @@ class PlaybackWatch:
         return played >= self.table_samples + margin  # lockstep pumps stop the clock at the end
 
 
-def aligned_duty(
-    table: np.ndarray, flow_t: np.ndarray, flow: np.ndarray, marks: np.ndarray | tuple = ()
-) -> np.ndarray:
-    """Duty per flow sample: the played table lined up with the flow (core.identification.alignment:
-    cross-correlation with the flow config/model.yaml predicts gives the start and the pump's clock
-    rate; a sync mark, a `period_start` at the programme's first sample, fixes the start)."""
+def lined_up(
+    table: np.ndarray, flow_t: np.ndarray, flow: np.ndarray, marks: np.ndarray | tuple = (),
+    sensor: SensorDynamics | None = None, table_rate_hz: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t s, duty, flow l/min) on the programme's grid: the played table lined up with the flow
+    (core.identification.alignment: cross-correlation with the flow config/model.yaml predicts,
+    as the known sensor reads it, gives the start between samples and the pump's clock rate; a
+    sync mark, a `period_start` at the programme's first sample, bounds the start to the sample
+    before it), the flow read at the start of each table sample."""
     rate = float(1.0 / np.median(np.diff(flow_t)))
-    aligned = line_up(table, rate, flow, PumpModel.load(config_file("model.yaml")), marks)
-    start = int(np.ceil(aligned.start))
+    aligned = line_up(table, rate, flow, PumpModel.load(config_file("model.yaml")), marks, sensor)
+    start = int(np.ceil(aligned.start - 1e-9))
     how = "at a sync mark" if start in set(np.asarray(marks).tolist()) else "by cross-correlation"
     print(f"identify: the programme was lined up with the flow: it starts {how} at flow sample {start} "
-          f"(t = {flow_t[start]:.4f} s on the flow's clock), the pump's clock "
-          f"{-aligned.clock_error_ppm:+.0f} ppm against the flow's (correlation {aligned.correlation:.2f})",
-          file=sys.stderr)
-    return aligned.duty
+          f"(t = {flow_t[start]:.4f} s on the flow's clock; {start - aligned.start:.2f} of a sample "
+          f"before it), the pump's clock {-aligned.clock_error_ppm:+.0f} ppm against the flow's "
+          f"(correlation {aligned.correlation:.2f})", file=sys.stderr)
+    return on_programme_grid(aligned, table, table_rate_hz or rate, flow_t, flow)
 
 
 def read_flow_and_table(path: str | Path, namespace: str | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -5,8 +5,13 @@ The flow a model predicts for the table (the default model is good enough: the s
 shape dominates) is cross-correlated with the measured flow; the best lag is the start, and
 the lags of the programme's first and last thirds give the pump's clock rate against the flow's.
 A sync mark (the firmware's pulse at the programme's first sample, seen on the flow's clock)
-near that start replaces it: it is exact to a sample. The match must be close
-(correlation >= MIN_CORRELATION), else the recording is refused.
+near that start bounds it: the start lies within the sample before the mark. Between samples the
+start comes from the correlation's peak (a parabola through the best lag and its neighbours);
+the flow, smooth, is then read on the programme's own sample grid (`on_programme_grid`,
+band-limited interpolation), so each flow value is taken where the zero-order-hold model puts
+it: a DAQ sampling a fraction of a sample into each pump sample no longer looks like a lead (a
+zero) to the fit. The match must be close (correlation >= MIN_CORRELATION), else the recording
+is refused.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import numpy as np
 from scipy import signal
 
 from ..model import PumpModel
+from ..sensor import SensorDynamics, SensorLine
 from .discretisation import zoh_discretise
 from .errors import IdentificationError
 
@@ -26,11 +32,15 @@ MIN_CORRELATION = 0.4
 about 0.2 for a recording of something else."""
 
 
-def predicted_flow(model: PumpModel, duty: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Flow (l/min) the model gives for a duty table played from rest."""
+def predicted_flow(
+    model: PumpModel, duty: np.ndarray, rate_hz: float, sensor: SensorDynamics | None = None,
+) -> np.ndarray:
+    """Flow (l/min) the model gives for a duty table played from rest (as a known sensor reads it:
+    its filter's 1.4 ms at 160 Hz would otherwise bias the start found between samples)."""
     b, a = zoh_discretise(np.array(model.numerator), np.array(model.denominator), 1.0 / rate_hz)
     x = signal.lfilter(b, a, model.counts_from_duty(model.actuator.quantise(duty)))
-    return model.nonlinearity.physical_flow(x)
+    flow = model.nonlinearity.physical_flow(x)
+    return flow if sensor is None else SensorLine(sensor, rate_hz, float(flow[0])).run(flow)
 
 
 MAX_CLOCK_ERROR = 0.006
@@ -66,8 +76,8 @@ def _stretched(values: np.ndarray, rate: float) -> np.ndarray:
     return np.interp(k / rate, np.arange(values.size), values)
 
 
-def _best_lag(measured: np.ndarray, template: np.ndarray, lo: int, hi: int) -> tuple[int, float]:
-    """(lag in lo..hi with the largest correlation coefficient of measured[lag:] with template, it)."""
+def _coefficients(measured: np.ndarray, template: np.ndarray, lo: int, hi: int) -> tuple[int, np.ndarray]:
+    """(lo clipped, correlation coefficients of measured[lag:] with template for lag in lo..hi)."""
     lo, hi = max(lo, 0), min(hi, measured.size - template.size)
     if hi < lo:
         raise IdentificationError("the flow recording ends inside the programme: it was cut short")
@@ -75,9 +85,25 @@ def _best_lag(measured: np.ndarray, template: np.ndarray, lo: int, hi: int) -> t
     scores = signal.correlate(window, template, mode="valid", method="fft")
     cumulative = np.concatenate([[0.0], np.cumsum(window**2)])
     energy = cumulative[template.size:] - cumulative[:-template.size]
-    coefficient = scores / np.sqrt(np.maximum(energy, 1e-300) * np.sum(template**2))
+    return lo, scores / np.sqrt(np.maximum(energy, 1e-300) * np.sum(template**2))
+
+
+def _best_lag(measured: np.ndarray, template: np.ndarray, lo: int, hi: int) -> tuple[int, float]:
+    """(lag in lo..hi with the largest correlation coefficient of measured[lag:] with template, it)."""
+    lo, coefficient = _coefficients(measured, template, lo, hi)
     best = int(np.argmax(coefficient))
     return lo + best, float(coefficient[best])
+
+
+def _peak_between_samples(measured: np.ndarray, template: np.ndarray, lag: int) -> float:
+    """The correlation's peak near an integer lag, between samples: the vertex of the parabola
+    through lag - 1, lag, lag + 1 (the peak is tens of samples wide: the 20 Hz low-pass)."""
+    lo, c = _coefficients(measured, template, lag - 1, lag + 1)
+    if c.size < 3:
+        return float(lag)
+    curvature = c[0] - 2.0 * c[1] + c[2]
+    step = 0.5 * (c[0] - c[2]) / curvature if curvature < 0 else 0.0
+    return lo + 1 + float(np.clip(step, -1.0, 1.0))
 
 
 MARK_WITHIN_S = 0.05
@@ -87,6 +113,7 @@ is good to a few ms; marks of other periods are a period away)."""
 
 def line_up(
     table: np.ndarray, rate_hz: float, flow_lpm: np.ndarray, model: PumpModel, marks: Sequence[int] = (),
+    sensor: SensorDynamics | None = None,
 ) -> Alignment:
     """Where the programme lies in the flow, with the pump's clock rate against the flow's.
 
@@ -97,7 +124,9 @@ def line_up(
     that start puts it, give two points of the straight line (s, r); the template is stretched
     by r and the search repeated until r changes by less than half a sample over the programme
     (the drift inside a window biases its lag). A sync mark (flow sample
-    index of the first sample after a sync edge) within MARK_WITHIN_S of s replaces s.
+    index of the first sample after a sync edge) within MARK_WITHIN_S of s bounds s to the
+    sample before it; s itself is the correlation's peak between samples (the template as the
+    known `sensor` reads the flow, so its filter's lag does not move the peak).
     """
     flow = np.asarray(flow_lpm, dtype=float)
     table = np.asarray(table, dtype=float)
@@ -109,7 +138,7 @@ def line_up(
     # edges locate the start best: compare rates of change, both low-passed to 20 Hz
     sos = signal.butter(2, min(20.0, 0.4 * rate_hz), fs=rate_hz, output="sos")
     measured = np.diff(signal.sosfiltfilt(sos, flow))
-    template = np.diff(signal.sosfiltfilt(sos, predicted_flow(model, table, rate_hz)))
+    template = np.diff(signal.sosfiltfilt(sos, predicted_flow(model, table, rate_hz, sensor)))
     rate = 1.0
     for _ in range(MAX_ITERATIONS):
         stretched = _stretched(template, rate)
@@ -140,13 +169,71 @@ def line_up(
             f"beyond the +-{1e6 * MAX_CLOCK_ERROR:.0f} ppm a Mega's resonator may be off"
         )
     near = [m for m in marks if abs(m - offset) <= MARK_WITHIN_S * rate_hz]
-    if near:
-        offset = float(min(near, key=lambda m: abs(m - offset)))
-    index = np.floor((np.arange(flow.size) - offset) / rate + 1e-9).astype(int)
+    if near:  # the mark is the first flow sample at or after the start: the start is in the sample before
+        mark = int(min(near, key=lambda m: abs(m - offset)))
+        stretched = _stretched(template, rate)
+        lag = _best_lag(measured, stretched, mark - 1, mark)[0]
+        offset = float(np.clip(_peak_between_samples(measured, stretched, lag), mark - 1.0, mark))
+    index = np.floor((np.arange(flow.size) - offset) / rate + 1e-9).astype(int)  # in force
     inside = (index >= 0) & (index < table.size)
     duty = np.zeros(flow.size)
     duty[inside] = table[index[inside]]
     return Alignment(duty, float(offset), float(rate), correlation)
+
+
+SINC_HALF_WIDTH = 16
+"""Taps on each side of the band-limited interpolation (Kaiser-windowed sinc)."""
+SINC_KAISER_BETA = 8.0
+"""The window's shape: flat to about 0.4 of the sample rate, where the flow (the plant's and the
+sensor's low-pass) has next to nothing left; white noise stays white."""
+
+
+def band_limited_at(values: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """values (uniform samples) at fractional sample positions (Kaiser-windowed sinc; exact at
+    whole positions; the ends held beyond the record)."""
+    values = np.asarray(values, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    base = np.floor(positions + 1e-9).astype(int)
+    taps = np.arange(-SINC_HALF_WIDTH + 1, SINC_HALF_WIDTH + 1)
+    out = np.empty(positions.size)
+    for a in range(0, positions.size, 8192):  # bounded memory on an hour's recording
+        index = base[a:a + 8192, None] + taps
+        distance = positions[a:a + 8192, None] - index
+        window = np.i0(SINC_KAISER_BETA * np.sqrt(np.clip(1.0 - (distance / SINC_HALF_WIDTH) ** 2, 0.0, 1.0)))
+        kernel = np.sinc(distance) * window
+        near = values[np.clip(index, 0, values.size - 1)]
+        out[a:a + 8192] = np.sum(kernel * near, axis=1) / np.sum(kernel, axis=1)
+    return out
+
+
+def on_programme_grid(
+    aligned: Alignment, table: np.ndarray, table_rate_hz: float, flow_t_s: np.ndarray, flow_lpm: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t s, duty, flow l/min) on the programme's sample grid: sample j at the start of table
+    sample j (flow sample start + j * rate, interpolated), over the whole flow recording.
+
+    The zero-order-hold model (and the fit) takes the flow at the instant an input sample
+    begins; a DAQ sampling a fraction of a sample later, or on a clock 0.5 % off, sees each
+    input sample that much early. Read on the pump's grid, the time axis is the pump's clock
+    (t from the flow's time at the start, 1 / table_rate_hz apart). Exact (the samples
+    themselves) when the start is a whole sample and the clocks agree.
+    """
+    flow_t_s = np.asarray(flow_t_s, dtype=float)
+    table = np.asarray(table, dtype=float)
+    rate = aligned.samples_per_table_sample
+    first = int(np.ceil(-aligned.start / rate - 1e-9))
+    last = int(np.floor((flow_t_s.size - 1 - aligned.start) / rate + 1e-9))
+    j = np.arange(first, last + 1)
+    positions = aligned.start + j * rate
+    if np.all(np.abs(positions - np.round(positions)) < 1e-9):
+        flow = np.asarray(flow_lpm, dtype=float)[np.round(positions).astype(int)]
+    else:
+        flow = band_limited_at(flow_lpm, positions)
+    inside = (j >= 0) & (j < table.size)
+    duty = np.zeros(j.size)
+    duty[inside] = table[j[inside]]
+    start_t = float(np.interp(aligned.start, np.arange(flow_t_s.size), flow_t_s))
+    return start_t + j / table_rate_hz, duty, flow
 
 
 def duty_from_table(
