@@ -3,12 +3,19 @@
 Not a node. The supervisor's `reidentify` service (pulsatile_pump_interfaces/srv/Reidentify)
 calls `GraphIdentification.run`: the identification programme (core.identification, the one
 `identify` plays) goes out on `play_once_table`, which the pump plays at once in place of its
-duty table; `flow` and `duty_applied` are collected by a helper node spun in its own thread (the
-supervisor's executor waits in the service call, so it learns nothing meanwhile) until the pump
-has played the whole table (cli.identify.PlaybackWatch); the fit is core.identification's
-fit_from_data with the supervisor's known sensor taken out. The supervisor then adopts the
-model (its parameters, a controller rebuilt from rest: the programme ends with the pump
-standing) and publishes it on `model`.
+duty table (arduino_bridge: as the firmware's chained play-once); `flow`, `period_start` and
+`duty_applied` are collected by a helper node spun in its own thread (the supervisor's executor
+waits in the service call, so it neither learns nor sends a table meanwhile: a table would end
+the firmware's chain) until the pump has played the whole table: seen in `duty_applied` when
+the pump reports every sample (sim_pump), else when the flow covers the table and
+PLAYED_MARGIN_S after the first flow sample after it went out (a rig: `duty_applied` is the
+firmware's 0.1 s status poll). A pump that reports every sample gives the programme's start
+itself (`programme_start`, exact); a rig's programme is lined up with the flow as `identify`
+does (cross-correlation, the sync mark, the flow read on the programme's grid:
+cli.identify.lined_up). Then it is fitted by core.identification's fit_from_data with the
+supervisor's known sensor taken out. The supervisor then adopts the model (its parameters, a
+controller rebuilt from rest: the programme ends with the pump standing) and publishes it on
+`model`.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from ..core.sensor import SensorDynamics
 
 REIDENTIFY_SERVICE = "reidentify"
 READER_DEPTH = 10000  # blocks the reader may hold (the pump runs 10x real time and more)
+PLAYED_MARGIN_S = 2.0  # flow beyond the table's length before a rig's playback counts as done
 REST_S = 5.0  # duty 0 before the programme: the slow pole (~0.3 s) and the resonance (~0.8 s) die out
 
 
@@ -66,7 +74,7 @@ class GraphIdentification:
         """(IdentificationResult, its summary); raises IdentificationError with the reason."""
         # imported here: the identification stack (and cli.identify's figures) is not needed
         # to start the supervisor, only to answer this service
-        from ..cli.identify import held_values_at, trim_to_programme
+        from ..cli.identify import held_values_at, lined_up, trim_to_programme
         from ..core.identification import IdentificationConfig, fit_from_data, programme_table
         from ..core.identification.errors import IdentificationError
 
@@ -85,6 +93,9 @@ class GraphIdentification:
                                  lambda m: flow.append(ri.unpack_samples(m)), deep)
         node.create_subscription(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED,
                                  lambda m: duty.append(ri.unpack_samples(m)), deep)
+        marks_s: list[float] = []  # period starts on the flow's clock: the programme's sync pulse
+        node.create_subscription(ri.PERIOD_START_TYPE, ri.PERIOD_START,
+                                 lambda m: marks_s.append(ri.unpack_period_start(m)[1]), ri.EVENT_QOS)
         publisher = node.create_publisher(ri.PLAY_ONCE_TABLE_TYPE, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
         executor = SingleThreadedExecutor(context=self.parent.context)
         executor.add_node(node)
@@ -94,41 +105,50 @@ class GraphIdentification:
         try:
             self._wait(lambda: publisher.get_subscription_count() > 0 and node.count_publishers(ri.FLOW) > 0,
                        "no pump on play_once_table / flow")
+            sent_after = len(flow)
             publisher.publish(ri.pack_table(table, 0, rate_hz, node.get_clock().now().to_msg()))
             played = model.actuator.quantise(table)
+            length_s = (table.size - 1.5) / rate_hz
+
             window: list[float | None] = [None]
 
             def finished() -> bool:
-                if not duty:
-                    return False
-                duty_t = np.concatenate([b[0] for b in list(duty)])
-                duty_u = np.concatenate([b[1] for b in list(duty)])
-                window[0] = programme_start(duty_t, duty_u, played)
-                return window[0] is not None and duty_t.max() >= window[0] + (table.size - 1.5) / rate_hz
+                if duty:
+                    duty_t = np.concatenate([b[0] for b in list(duty)])
+                    window[0] = programme_start(duty_t, np.concatenate([b[1] for b in list(duty)]), played)
+                    if window[0] is not None:
+                        newest_flow = max(b[0][-1] for b in list(flow))  # the flow may trail its duty
+                        return min(duty_t.max(), newest_flow) >= window[0] + length_s
+                blocks = list(flow)[sent_after:]  # a rig: the flow covers the table and a margin
+                return bool(blocks) and blocks[-1][0][-1] >= blocks[0][0][0] + length_s + PLAYED_MARGIN_S
 
             self._wait(finished, "the pump did not play the programme", progress=lambda: len(flow))
-            deadline = time.monotonic() + self.timeout_s  # the last flow block may trail its duty block
-            while time.monotonic() < deadline and max(b[0][-1] for b in list(flow)) < (
-                    window[0] + (table.size - 1.5) / rate_hz):
-                time.sleep(0.02)
         finally:
             done.set()
             spinner.join(timeout=5.0)
             executor.remove_node(node)
             node.destroy_node()
-        start = float(window[0])
         flow_t = np.concatenate([b[0] for b in flow])
         flow_lpm = np.concatenate([b[1] for b in flow]) * ri.LPM_PER_M3S
-        duty_t = np.concatenate([b[0] for b in duty])
-        duty_values = np.concatenate([b[1] for b in duty])
-        inside = (flow_t >= start - 0.5 / rate_hz) & (flow_t < start + (table.size - 0.5) / rate_hz)
-        order = np.argsort(flow_t[inside], kind="stable")
-        t, q = flow_t[inside][order], flow_lpm[inside][order]
-        gaps = int(np.count_nonzero(np.diff(t) > 1.5 / rate_hz))
-        if gaps or t.size < table.size:
-            raise IdentificationError(f"{table.size - t.size} of the programme's {table.size} flow samples "
-                                      f"lost ({gaps} gaps): the reader fell behind the pump")
-        t, u, q = trim_to_programme(t, held_values_at(t, duty_t, duty_values), q)
+        order = np.argsort(flow_t, kind="stable")
+        flow_t, flow_lpm = flow_t[order], flow_lpm[order]
+        gaps = int(np.count_nonzero(np.diff(flow_t) > 1.5 / rate_hz))
+        if gaps:
+            raise IdentificationError(f"{gaps} gaps in the flow while the programme played: the reader "
+                                      f"fell behind the pump")
+        if window[0] is not None:  # the pump reported every sample: the start is exact
+            start = float(window[0])
+            inside = (flow_t >= start - 0.5 / rate_hz) & (flow_t < start + (table.size - 0.5) / rate_hz)
+            if np.count_nonzero(inside) < table.size:
+                raise IdentificationError(f"{table.size - np.count_nonzero(inside)} of the programme's "
+                                          f"{table.size} flow samples lost: the reader fell behind the pump")
+            duty_t = np.concatenate([b[0] for b in duty])
+            u = held_values_at(flow_t[inside], duty_t, np.concatenate([b[1] for b in duty]))
+            t, u, q = trim_to_programme(flow_t[inside], u, flow_lpm[inside])
+        else:
+            marks = np.searchsorted(flow_t, np.asarray(marks_s) - 1e-9)  # first flow sample at/after each
+            t, u, q = trim_to_programme(*lined_up(table, flow_t, flow_lpm, marks[marks < flow_t.size],
+                                                  sensor, rate_hz))
         self.last_sample_s = float(flow_t.max())
         result = fit_from_data(t, u, q, config, model.actuator, model.input_full_scale_counts, sensor)
         return result, f"identified from {t.size} samples ({t.size / rate_hz:.1f} s of programme)"
