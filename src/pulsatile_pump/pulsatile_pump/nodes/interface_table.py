@@ -116,6 +116,7 @@ def node_specs() -> dict[str, list]:
         flow_sensor,
         foxglove_bridge_lite,
         model_keeping,
+        reidentify,
         run_to_run_supervisor,
         sim_pump,
     )
@@ -126,7 +127,8 @@ def node_specs() -> dict[str, list]:
         "sim_pump": sim_pump.SPECS + sim_pump.plant_and_rig_specs(),
         "flow_sensor": flow_sensor.SPECS,
         "trajectory_generator": shared,
-        "run_to_run_supervisor": run_to_run_supervisor.SPECS + model_keeping.SPECS + shared,
+        "run_to_run_supervisor": (run_to_run_supervisor.SPECS + model_keeping.SPECS + reidentify.SPECS
+                                  + shared),
         "bag_recorder": bag_recorder.SPECS,
         "arduino_bridge": arduino_bridge.SPECS,
         "foxglove_bridge_lite": foxglove_bridge_lite.SPECS,

@@ -33,8 +33,14 @@ from std_msgs.msg import String
 from .. import ros_interface as ri
 from ..core.model import PumpModel
 from ..core.sensor import SensorDynamics
+from .common import ParamSpec
 
 REIDENTIFY_SERVICE = "reidentify"
+SPECS = [
+    ParamSpec("reidentify.programme_file", "", "identification programme and fit settings the service "
+              "plays (empty: config/identification.yaml)", read_only=True),
+]
+"""The supervisor's parameters for this service."""
 READER_DEPTH = 10000  # blocks the reader may hold (the pump runs 10x real time and more)
 PLAYED_MARGIN_S = 2.0  # flow beyond the table's length before a rig's playback counts as done
 REST_S = 5.0  # duty 0 before the programme: the slow pole (~0.3 s) and the resonance (~0.8 s) die out
@@ -70,7 +76,8 @@ class GraphIdentification:
         self.timeout_s = float(timeout_s)
         self.last_sample_s = -np.inf  # rig time of the programme's last sample: older flow is its own
 
-    def run(self, model: PumpModel, sensor: SensorDynamics, rate_hz: float) -> tuple[Any, str]:
+    def run(self, model: PumpModel, sensor: SensorDynamics, rate_hz: float, programme_file: str = "",
+            ) -> tuple[Any, str]:
         """(IdentificationResult, its summary); raises IdentificationError with the reason."""
         # imported here: the identification stack (and cli.identify's figures) is not needed
         # to start the supervisor, only to answer this service
@@ -78,7 +85,7 @@ class GraphIdentification:
         from ..core.identification import IdentificationConfig, fit_from_data, programme_table
         from ..core.identification.errors import IdentificationError
 
-        config = IdentificationConfig.load()
+        config = IdentificationConfig.load(programme_file or None)
         programme, _segments = programme_table(config, rate_hz)
         # the pump is running the duty table: it stands still first, so the programme starts
         # from rest as `identify` plays it on an idle pump (its lead-in settles from there)
@@ -188,6 +195,7 @@ def serve(supervisor: Any, request: Any, response: Any) -> Any:
     import yaml
     from rclpy.parameter import Parameter
 
+    from ..core.errors import PumpConfigError
     from ..core.identification.errors import IdentificationError
     from ..core.yaml_io import unflatten
     from .run_config import model_from_values, sensor_from_values
@@ -201,8 +209,8 @@ def serve(supervisor: Any, request: Any, response: Any) -> Any:
     identification = GraphIdentification(supervisor)
     try:
         result, summary = identification.run(model_from_values(values), sensor_from_values(values),
-                                             supervisor.rate_hz)
-    except (IdentificationError, ValueError) as exc:
+                                             supervisor.rate_hz, str(values["reidentify.programme_file"]))
+    except (IdentificationError, PumpConfigError, ValueError) as exc:
         response.success, response.message = False, f"re-identification failed: {exc}"
         supervisor.last_error = response.message
         return response

@@ -42,6 +42,7 @@ from .diagnostics import DiagnosticsPublisher, Health
 from .model_keeping import PARAMETERS as KEEPER_PARAMETERS
 from .model_keeping import SPECS as KEEPER_SPECS
 from .model_keeping import SupervisorModelKeeper
+from .reidentify import SPECS as REIDENTIFY_SPECS
 from .run_config import control_specs, make_controller, model_specs, waveform_specs
 
 SPECS = [
@@ -116,7 +117,7 @@ class RunToRunSupervisor(Node):
         self._cut: tuple[int, str] | None = None  # (samples, problem) of the first pending period
         self.params = ParameterGuard(
             self,
-            SPECS + KEEPER_SPECS + waveform_specs() + model_specs() + control_specs(),
+            SPECS + KEEPER_SPECS + REIDENTIFY_SPECS + waveform_specs() + model_specs() + control_specs(),
             validate=self._check,
             on_change=self._reconfigure,
         )
