@@ -10,12 +10,13 @@ hold it and the learning goes on from there (periods keep coming after the progr
 from __future__ import annotations
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
 import yaml
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
 ROS_DOMAIN_ID = 92
 
 
@@ -29,13 +30,12 @@ def rig_plant() -> tuple[list[float], list[float]]:
     return numerator, [float(v) for v in denominator]
 
 
-def test_reidentify_adopts_the_rig_model(ros_processes, probe):
+def test_reidentify_adopts_the_rig_model(ros_processes, probe, tmp_path):
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.core.yaml_io import flatten
     from std_msgs.msg import String
 
     from pulsatile_pump import ros_interface as ri
-    from pulsatile_pump_interfaces.srv import Reidentify
 
     numerator, denominator = rig_plant()
     metrics: list[dict] = []
@@ -54,9 +54,16 @@ def test_reidentify_adopts_the_rig_model(ros_processes, probe):
         return sum(1 for m in metrics if m.get("learned") == 1.0)
 
     assert probe.spin_until(lambda: learned() >= 3, 120.0), ros_processes.log("run_to_run_supervisor")
-    answer = probe.call(Reidentify, "reidentify", Reidentify.Request(), timeout_s=150.0)
-    assert answer.success, answer.message + ros_processes.log("run_to_run_supervisor")
-    params = flatten(next(iter(yaml.safe_load(answer.model_yaml).values()))["ros__parameters"])
+    # what a lab types (`ros2 service call` where there is a ros2 CLI): identify --in-graph
+    out = tmp_path / "reidentified.yaml"
+    caller = subprocess.Popen(
+        ["identify", "--in-graph", "--output", str(out), "--service-timeout-s", "200"],
+        env=ros_processes.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    probe.spin_until(lambda: caller.poll() is not None, 240.0)  # metrics keep coming in meanwhile
+    output, _ = caller.communicate(timeout=30)
+    assert caller.returncode == 0, output + ros_processes.log("run_to_run_supervisor")
+    params = flatten(next(iter(yaml.safe_load(out.read_text()).values()))["ros__parameters"])
     model = PumpModel.from_parameters(params)
     pair = next(p for p in model.poles if p.imag > 0)
     assert abs(pair) / (2 * np.pi) == pytest.approx(7.0, rel=0.02)
@@ -67,7 +74,7 @@ def test_reidentify_adopts_the_rig_model(ros_processes, probe):
     for duty in (0.3, 0.5, 0.7):
         assert model.steady_flow(duty) == pytest.approx(rig.steady_flow(duty), rel=0.03), duty
         assert abs(rig.steady_flow(duty) - paper_model().steady_flow(duty)) > 0.05  # a change it saw
-    assert "identified from" in answer.message
+    assert "identified from" in output
     # published on `model`, and the learning resumes on the rig (periods after the programme)
     assert probe.spin_until(lambda: any("re-identified on request" in m for m in models), 20.0)
     before = learned()

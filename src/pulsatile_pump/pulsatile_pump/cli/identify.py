@@ -3,6 +3,9 @@
     identify --sim                         # on the simulated rig (config/sim_rig.yaml), no ROS
     identify --from-bag bags/samples/identification
     identify                               # through a running graph (sim_pump or the real rig)
+    identify --in-graph                    # ask the running supervisor to re-identify (its
+                                           # `reidentify` service): the graph keeps its
+                                           # controller running, which adopts the new model
 
 The model goes to config/model.yaml (or --output), which the trajectory generator loads; the raw
 data (npz and CSV), report.json and the figures (steady_state.png like the paper's Fig. 3,
@@ -21,10 +24,11 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..core.errors import PumpConfigError
+from ..core.errors import PumpConfigError, require_range
 from ..core.identification import (
     IdentificationConfig,
     IdentificationError,
@@ -401,12 +405,57 @@ def write_outputs(result: IdentificationResult, args: argparse.Namespace, source
     return written
 
 
+def call_reidentify(namespace: str, timeout_s: float) -> Any:
+    """The supervisor's answer to `reidentify` (pulsatile_pump_interfaces/srv/Reidentify)."""
+    import rclpy
+    from rclpy.node import Node
+
+    from pulsatile_pump_interfaces.srv import Reidentify
+
+    rclpy.init()
+    node = Node("identify_in_graph", namespace=namespace or None)
+    try:
+        client = node.create_client(Reidentify, "reidentify")
+        name = node.resolve_service_name("reidentify")
+        if not client.wait_for_service(timeout_sec=min(timeout_s, 60.0)):
+            raise IdentificationError(f"no `{name}` service: start the graph (run_graph) with its supervisor "
+                                      "first (same ROS_DOMAIN_ID and namespace)")
+        future = client.call_async(Reidentify.Request(duration_s=0.0))
+        rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+        if not future.done():
+            raise IdentificationError(f"`{name}` did not answer within --service-timeout-s {timeout_s:g} s")
+        return future.result()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def via_supervisor(args: argparse.Namespace) -> int:
+    """identify --in-graph: the running supervisor re-identifies; its model goes to --output."""
+    try:
+        require_range("--service-timeout-s", args.service_timeout_s, 1.0, 86_400.0)
+        answer = call_reidentify(args.namespace or "", args.service_timeout_s)
+    except (IdentificationError, PumpConfigError) as exc:
+        print(f"identify: error: {exc}", file=sys.stderr)
+        return 2
+    if not answer.success:
+        print(f"identify: the supervisor refused: {answer.message}", file=sys.stderr)
+        return 1
+    Path(args.output).write_text(f"# {answer.message}\n{answer.model_yaml}")
+    print(answer.message)
+    print("written:", args.output, sep="\n  ")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="identify", description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--sim", action="store_true", help="run on the core's simulated rig (no ROS)")
     source.add_argument("--from-bag", metavar="BAG", help="fit a recorded experiment (flow and duty_applied)")
+    source.add_argument("--in-graph", action="store_true",
+                        help="call the running supervisor's `reidentify` service (what `ros2 service call` "
+                             "does); it plays the programme, adopts the model; written to --output")
     parser.add_argument("--rig", default=str(config_file("sim_rig.yaml")), help="simulated rig file (--sim)")
     parser.add_argument("--seed", type=int, default=None, help="noise seed of the simulated rig (--sim)")
     parser.add_argument("--config", default=str(config_file("identification.yaml")),
@@ -427,6 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="delay from the flow to a DAQ sample (s)")
     parser.add_argument("--sensor-from", default=None, metavar="FILE",
                         help="sensor.* from a parameters file (flow_sensor's section, or a rig file)")
+    parser.add_argument("--service-timeout-s", type=float, default=600.0,
+                        help="--in-graph: give up when the supervisor has not answered after this long")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
@@ -435,6 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `identify` console script."""
     args = build_parser().parse_args(argv)
+    if args.in_graph:
+        return via_supervisor(args)
     try:
         config = check_files(rig=args.rig if args.sim else None, identification=args.config).identification
         if args.sim:
