@@ -68,29 +68,35 @@ def _matches_something_sent(played: np.ndarray, sent: list[tuple[int, float]]) -
     return bool(np.max(np.abs(played)) < 1e-9)  # stopped: the safe state
 
 
-def _drive(probe, seconds: float, sent: list[tuple[int, float]], during=None) -> None:
-    """Publish a new table or offset every 0.6 s, as a supervisor would.
+def _drive(probe, harness, seconds: float, sent: list[tuple[int, float]], during=None) -> None:
+    """Publish a new table or offset every 0.6 s of the firmware's time, as a supervisor would,
+    for `seconds` of it (simavr runs slower than real time on a loaded machine: a wall-clock
+    drive would play fewer periods).
 
     `sent` gets every (table, offset) pair the firmware may legitimately combine: any table
     sent with any offset sent (or none), since either can change at the next boundary.
     """
-    end = time.monotonic() + seconds
+    start = harness.log().end_s
+    guard = time.monotonic() + 60.0 + 40.0 * seconds  # a last guard: a stalled simulator
     tables: set[int] = set()
     offsets: set[float] = {0.0}
-    step = 0
-    while time.monotonic() < end:
-        if step % 2 == 0:
-            index = (step // 2) % len(TABLES)
-            tables.add(index)
-            probe.pub_table.publish(ri.pack_table(TABLES[index]))
-        else:
-            offset = OFFSETS[(step // 2) % len(OFFSETS)]
-            offsets.add(offset)
-            probe.pub_offset.publish(Float64(data=offset))
-        if during is not None:
-            during(step)
-        step += 1
-        probe.spin_for(0.6)
+    step, next_s = 0, start
+    while (now_s := harness.log().end_s) < start + seconds:
+        assert time.monotonic() < guard, f"the firmware ran {now_s - start:.1f} of {seconds} s"
+        if now_s >= next_s:
+            if step % 2 == 0:
+                index = (step // 2) % len(TABLES)
+                tables.add(index)
+                probe.pub_table.publish(ri.pack_table(TABLES[index]))
+            else:
+                offset = OFFSETS[(step // 2) % len(OFFSETS)]
+                offsets.add(offset)
+                probe.pub_offset.publish(Float64(data=offset))
+            if during is not None:
+                during(step)
+            step += 1
+            next_s = now_s + 0.6
+        probe.spin_for(0.1)
     sent[:] = list(itertools.product(sorted(tables), sorted(offsets)))
 
 
@@ -102,7 +108,7 @@ def _run_scenario(name, harness, probe, bridge_factory, tmp_path, *, error_rate=
         bridge_factory(proxy.link_path, heartbeat_timeout_s=0.5)
         probe.spin_until(lambda: _connected(probe), 60, what="bridge connected through the line")
         sent: list[tuple[int, float]] = []
-        _drive(probe, seconds, sent, during=(lambda step: during(proxy, step)) if during else None)
+        _drive(probe, harness, seconds, sent, during=(lambda step: during(proxy, step)) if during else None)
         probe.spin_for(1.0)
         # a loaded machine can still be reconnecting after a late outage: give it up to 10 s more
         deadline = time.monotonic() + 10.0
