@@ -1,10 +1,17 @@
 """Periods cut edge to edge on the DAQ clock and resampled onto the table (core.period_cut)."""
 
+import control
 import numpy as np
 import pytest
 from pulsatile_pump.core.errors import PumpConfigError
 from pulsatile_pump.core.period_check import assemble_period, check_period
-from pulsatile_pump.core.period_cut import PeriodLengths, cut_period, resample_to_table
+from pulsatile_pump.core.period_cut import (
+    TRANSIENT_HORIZON_PERIODS,
+    PeriodLengths,
+    cut_period,
+    resample_to_table,
+    transient_periods,
+)
 
 RATE = 1000.0
 N = 1000
@@ -104,3 +111,19 @@ def test_tolerance_outside_its_range_is_refused():
         PeriodLengths(N, tolerance_samples=0.1)
     with pytest.raises(PumpConfigError, match="period.max_clock_error"):
         PeriodLengths(N, max_clock_error=0.2)
+
+
+@pytest.mark.parametrize("rate_rad_s, period_s", [(2.93, 1.0), (2.93, 0.5), (0.8, 1.0), (10.0, 1.0)])
+def test_periods_not_learned_after_a_restart_are_those_its_transient_reaches(rate_rad_s, period_s):
+    # first order: period k after a step carries (e^-skT - e^-s(k+1)T) / (sT) mean error
+    plant = control.tf([3.0], [1.0 / rate_rad_s, 1.0])
+    x = rate_rad_s * period_s
+    mean_error = [(np.exp(-x * k) - np.exp(-x * (k + 1))) / x for k in range(100)]
+    expected = max(1, next(k for k, e in enumerate(mean_error) if e < 0.01))
+    assert transient_periods(plant, period_s, residual=0.01) == expected
+
+
+def test_a_plant_too_slow_for_the_horizon_and_a_bad_residual():
+    assert transient_periods(control.tf([1.0], [100.0, 1.0]), 1.0) == TRANSIENT_HORIZON_PERIODS
+    with pytest.raises(PumpConfigError, match="restart_residual"):
+        transient_periods(control.tf([1.0], [1.0, 1.0]), 1.0, residual=0.0)

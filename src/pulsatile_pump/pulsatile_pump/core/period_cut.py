@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections import deque
 
+import control
 import numpy as np
 
 from .errors import require_range
@@ -70,6 +71,37 @@ class PeriodLengths:
             return ""
         return (f"next period start after {length_samples} samples, where this clock's periods end "
                 f"after {expected:.1f} +- {allowed:.1f} (a reset, stop or missing edge inside the period)")
+
+
+RESTART_RESIDUAL = 0.01
+"""Mean error a restart's transient may leave in a learned period, as a share of the flow's
+step (the faults' 1 % spike limit)."""
+TRANSIENT_HORIZON_PERIODS = 50
+"""At most this many periods are not learned after a restart (a plant slower than that is no
+rig this ILC runs)."""
+
+
+def transient_periods(plant: control.TransferFunction, period_s: float,
+                      residual: float = RESTART_RESIDUAL) -> int:
+    """Periods after a reset, stop or clock restart that start inside its transient (not learned).
+
+    Model: the pump restarts from rest, a step through P(s) (the model's linear part, counts to
+    counts); period k after the restart carries the mean of |1 - y(t) / y(inf)| over
+    [k T, (k + 1) T] of the step response as error. Learned from the first k where that is below
+    `residual`; at least 1 (the period the restart falls in). On model.yaml's plant (T = 1 s):
+    2, the second period after the restart carries 1.7 % (1.8 % measured in the twin).
+    """
+    require_range("period.restart_residual", residual, 1e-6, 0.5)
+    require_range("period.period_s", period_s, 1e-3, 3600.0)
+    steps = 200  # points per period: the mean error to a few 0.01 %
+    t_s = np.arange(TRANSIENT_HORIZON_PERIODS * steps) * (period_s / steps)
+    _, y = control.step_response(plant, t_s)
+    final = float(control.dcgain(plant))
+    if not np.isfinite(final) or final == 0.0:
+        return 1
+    error = np.abs(1.0 - np.asarray(y, dtype=float).ravel() / final).reshape(TRANSIENT_HORIZON_PERIODS, steps)
+    settled = np.flatnonzero(error.mean(axis=1) < residual)
+    return max(1, int(settled[0]) if settled.size else TRANSIENT_HORIZON_PERIODS)
 
 
 def resample_to_table(grid: np.ndarray, length_samples: int, table_samples: int) -> np.ndarray:

@@ -34,7 +34,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from .. import ros_interface as ri
 from ..core.metrics import PERIOD_METRIC_FIELDS, period_error
 from ..core.period_check import PeriodCheckConfig, check_period, fill_missing
-from ..core.period_cut import PeriodLengths, cut_period
+from ..core.period_cut import PeriodLengths, cut_period, transient_periods
 from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
@@ -107,7 +107,8 @@ class RunToRunSupervisor(Node):
         self.clock_restarts = 0
         self.samples_received = 0
         self._last_start: tuple[int, float] | None = None
-        self._skip_next = ""  # why the next period starts with a transient (not learned)
+        self._skip_next = ""  # why the next periods start with a transient (not learned)
+        self._skip_left = 0  # how many (core.period_cut.transient_periods)
         self.last_error = ""
         self._times: list[np.ndarray] = []
         self._flows: list[np.ndarray] = []
@@ -307,7 +308,7 @@ class RunToRunSupervisor(Node):
         new = t < old_start - 0.5 / self.rate_hz
         self._times, self._flows = ([t[new]], [q[new]]) if np.any(new) else ([], [])
         self._newest_time = float(t[new].max()) if np.any(new) else -np.inf
-        self._skip_next = "first period after a rig clock restart (start-up transient)"
+        self._skip_after("period after a rig clock restart (start-up transient)")
 
     def forget_samples(self) -> None:
         """Drop the buffered flow and the periods announced (after a re-identification)."""
@@ -381,6 +382,14 @@ class RunToRunSupervisor(Node):
             spike_threshold_lpm=float(p["check.spike_threshold_lpm"]),
         )
 
+    def _skip_after(self, reason: str) -> None:
+        """Not learn from the periods the restart's transient reaches (core.period_cut.transient_periods;
+        one without a model)."""
+        model = getattr(self.controller, "model", None)
+        count = 1 if model is None else transient_periods(model.transfer_function,
+                                                               self.reference_lpm.size / self.rate_hz)
+        self._skip_next, self._skip_left = f"{reason} (one of the {count} its transient reaches)", count
+
     def _score(self, index: int, start: float, t_s: np.ndarray, flow_m3s: np.ndarray, length: int,
                problem: str) -> None:
         """Score one period (`length` DAQ samples onto the table's N); learn from it only when
@@ -393,12 +402,12 @@ class RunToRunSupervisor(Node):
         row: dict[str, float] = {
             "period_index": float(index), "start_time_s": start, "samples": float(n - period.missing)
         }
-        if self._skip_next:
+        if self._skip_left > 0:
             period.problems.append(self._skip_next)
-            self._skip_next = ""
-        if problem:  # the rig stopped or reset inside it: the next period starts from that
+            self._skip_left -= 1
+        if problem:  # the rig stopped or reset inside it: the next periods start from that
             period.problems.append(problem)
-            self._skip_next = "first period after one that did not end where this clock's periods end"
+            self._skip_after("period after one that did not end where this clock's periods end")
         row["complete"] = float(period.missing == 0)
         if period.missing == n:
             self.incomplete_periods += 1
