@@ -46,7 +46,7 @@ def parse(line: str) -> dict[str, str] | None:
 
 def main() -> int:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    cmd = [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", *SUITES]
+    cmd = [sys.executable, "-m", "pytest", "-q", "-s", "-rf", "-p", "no:cacheprovider", *SUITES]
     run = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=False)
     rows = [row for row in (parse(line) for line in run.stdout.splitlines()) if row]
     width = max((len(r["fault"]) for r in rows), default=10)
@@ -55,9 +55,10 @@ def main() -> int:
         print(f"{r['fault']:<{width}}  {r.get('detected', '-')[:40]:<40} {r.get('recovered', '-')[:30]:<30} "
               f"{r.get('data lost', '-')[:22]:<22} {r.get('time to safe state', '-')}")
     summary = run.stdout.strip().splitlines()[-1] if run.stdout.strip() else run.stderr[-500:]
-    print(f"pytest: {summary}")
+    failed = [line.strip() for line in run.stdout.splitlines() if line.startswith("FAILED ")]
+    print(f"pytest: {summary}", *failed, sep="\n")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "faults.json").write_text(json.dumps({"faults": rows, "pytest": summary}, indent=2))
+    (RESULTS / "faults.json").write_text(json.dumps({"faults": rows, "pytest": summary, "failed": failed}, indent=2))
     lost = [r for r in rows if r.get("data lost", "0").split()[0] not in ("0", "-")]
     if run.returncode != 0 or lost:
         print(f"FAILED: pytest exit {run.returncode}; data lost in {[r['fault'] for r in lost]}")
