@@ -58,7 +58,8 @@ def main() -> int:
     failed = [line.strip() for line in run.stdout.splitlines() if line.startswith("FAILED ")]
     print(f"pytest: {summary}", *failed, sep="\n")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "faults.json").write_text(json.dumps({"faults": rows, "pytest": summary, "failed": failed}, indent=2))
+    out = {"faults": rows, "pytest": summary, "failed": failed}
+    (RESULTS / "faults.json").write_text(json.dumps(out, indent=2))
     lost = [r for r in rows if r.get("data lost", "0").split()[0] not in ("0", "-")]
     if run.returncode != 0 or lost:
         print(f"FAILED: pytest exit {run.returncode}; data lost in {[r['fault'] for r in lost]}")
