@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections import deque
 
+import control
 import numpy as np
 
 from .errors import require_range
@@ -72,6 +73,37 @@ class PeriodLengths:
                 f"after {expected:.1f} +- {allowed:.1f} (a reset, stop or missing edge inside the period)")
 
 
+RESTART_RESIDUAL = 0.01
+"""Mean error a restart's transient may leave in a learned period, as a share of the flow's
+step (the faults' 1 % spike limit)."""
+TRANSIENT_HORIZON_PERIODS = 50
+"""At most this many periods are not learned after a restart (a plant slower than that is no
+rig this ILC runs)."""
+
+
+def transient_periods(plant: control.TransferFunction, period_s: float,
+                      residual: float = RESTART_RESIDUAL) -> int:
+    """Periods after a reset, stop or clock restart that start inside its transient (not learned).
+
+    Model: the pump restarts from rest, a step through P(s) (the model's linear part, counts to
+    counts); period k after the restart carries the mean of |1 - y(t) / y(inf)| over
+    [k T, (k + 1) T] of the step response as error. Learned from the first k where that is below
+    `residual`; at least 1 (the period the restart falls in). On model.yaml's plant (T = 1 s):
+    2, the second period after the restart carries 1.7 % (1.8 % measured in the twin).
+    """
+    require_range("period.restart_residual", residual, 1e-6, 0.5)
+    require_range("period.period_s", period_s, 1e-3, 3600.0)
+    steps = 200  # points per period: the mean error to a few 0.01 %
+    t_s = np.arange(TRANSIENT_HORIZON_PERIODS * steps) * (period_s / steps)
+    _, y = control.step_response(plant, t_s)
+    final = float(control.dcgain(plant))
+    if not np.isfinite(final) or final == 0.0:
+        return 1
+    error = np.abs(1.0 - np.asarray(y, dtype=float).ravel() / final).reshape(TRANSIENT_HORIZON_PERIODS, steps)
+    settled = np.flatnonzero(error.mean(axis=1) < residual)
+    return max(1, int(settled[0]) if settled.size else TRANSIENT_HORIZON_PERIODS)
+
+
 def resample_to_table(grid: np.ndarray, length_samples: int, table_samples: int) -> np.ndarray:
     """Samples at DAQ positions 0..length (NaN where missing) at the table's j length / N, j < N.
 
@@ -103,27 +135,3 @@ def cut_period(t_s: np.ndarray, flow_lpm: np.ndarray, start_s: float, length_sam
     period.flow_lpm = resample_to_table(period.flow_lpm, int(length_samples), table_samples)
     return period
 
-
-TRANSIENT_FRACTION = 0.01
-"""How far the loop's transient after a stop or restart must have decayed before a period is
-learned: 1 % of its size at the disturbance (a full stroke then leaves less than the 1 % mean
-error a learned period may carry, docs/twin.md)."""
-
-
-def settling_periods(poles_rad_s: np.ndarray, period_s: float, fraction: float = TRANSIENT_FRACTION) -> int:
-    """Periods after one the rig stopped or restarted in, before the loop has settled (>= 1).
-
-    Model: a stop or a restart from rest excites the loop's modes, and the slowest decays as
-    exp(-sigma t), sigma = -max Re(pole) of P(s). The period the restart begins is followed by
-    n = ceil(ln(1 / fraction) / (sigma T)) periods whose start still carries more than
-    `fraction` of that transient; those are scored, not learned (the table does not hold the
-    transient, it is gone a few periods later). The slowest mode may be the resonance: the
-    paper's model rings at 6.3 Hz with damping 0.033 (Re = -1.3 1/s), so at T = 1 s: 4 periods.
-    """
-    require_range("period_s", period_s, 1e-3, 60.0)
-    require_range("fraction", fraction, 1e-6, 0.5)
-    poles = np.asarray(poles_rad_s, dtype=complex)
-    sigma = float(-np.max(poles.real)) if poles.size else np.inf
-    if not sigma > 0.0:
-        raise ValueError(f"poles_rad_s: stable poles (Re < 0) needed, got {poles}")
-    return max(1, int(np.ceil(np.log(1.0 / fraction) / (sigma * period_s))))

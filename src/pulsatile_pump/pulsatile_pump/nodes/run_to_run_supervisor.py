@@ -34,7 +34,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from .. import ros_interface as ri
 from ..core.metrics import PERIOD_METRIC_FIELDS, period_error
 from ..core.period_check import PeriodCheckConfig, check_period, fill_missing
-from ..core.period_cut import PeriodLengths, cut_period, settling_periods
+from ..core.period_cut import PeriodLengths, cut_period, transient_periods
 from ..core.threads import limit_blas_threads
 from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
@@ -109,7 +109,7 @@ class RunToRunSupervisor(Node):
         self.samples_received = 0
         self._last_start: tuple[int, float] | None = None
         self._skip_next = ""  # why the next periods start with a transient (not learned)
-        self._skip_periods = 0  # how many: the loop's settling time (core.period_cut.settling_periods)
+        self._skip_left = 0  # how many (core.period_cut.transient_periods)
         self.last_error = ""
         self._times: list[np.ndarray] = []
         self._flows: list[np.ndarray] = []
@@ -293,7 +293,7 @@ class RunToRunSupervisor(Node):
 
         The controller keeps what it learned (same plant); the restarted rig starts from rest, a
         transient, so its periods are scored but not learned from until the loop has settled
-        (core.period_cut.settling_periods).
+        (core.period_cut.transient_periods).
         """
         self.clock_restarts += 1
         self.last_error = (
@@ -310,8 +310,7 @@ class RunToRunSupervisor(Node):
         new = t < old_start - 0.5 / self.rate_hz
         self._times, self._flows = ([t[new]], [q[new]]) if np.any(new) else ([], [])
         self._newest_time = float(t[new].max()) if np.any(new) else -np.inf
-        self._skip_next = "the loop settling after a rig clock restart (start-up transient)"
-        self._skip_periods = self._settling_periods()
+        self._skip_after("period after a rig clock restart (start-up transient)")
 
     def forget_samples(self) -> None:
         """Drop the buffered flow and the periods announced (after a re-identification)."""
@@ -385,6 +384,14 @@ class RunToRunSupervisor(Node):
             spike_threshold_lpm=float(p["check.spike_threshold_lpm"]),
         )
 
+    def _skip_after(self, reason: str) -> None:
+        """Not learn from the periods the restart's transient reaches (core.period_cut.transient_periods;
+        one without a model)."""
+        model = getattr(self.controller, "model", None)
+        count = 1 if model is None else transient_periods(model.transfer_function,
+                                                               self.reference_lpm.size / self.rate_hz)
+        self._skip_next, self._skip_left = f"{reason} (one of the {count} its transient reaches)", count
+
     def _score(self, index: int, start: float, t_s: np.ndarray, flow_m3s: np.ndarray, length: int,
                problem: str) -> None:
         """Score one period (`length` DAQ samples onto the table's N); learn from it only when
@@ -397,13 +404,12 @@ class RunToRunSupervisor(Node):
         row: dict[str, float] = {
             "period_index": float(index), "start_time_s": start, "samples": float(n - period.missing)
         }
-        if self._skip_periods > 0:
+        if self._skip_left > 0:
             period.problems.append(self._skip_next)
-            self._skip_periods -= 1
+            self._skip_left -= 1
         if problem:  # the rig stopped or reset inside it: the next periods start from that
             period.problems.append(problem)
-            self._skip_next = "the loop settling after a period that did not end where this clock's ends"
-            self._skip_periods = self._settling_periods()
+            self._skip_after("period after one that did not end where this clock's periods end")
         row["complete"] = float(period.missing == 0)
         if period.missing == n:
             self.incomplete_periods += 1
@@ -452,13 +458,6 @@ class RunToRunSupervisor(Node):
             self._adopting = False
         self.model_pub.publish(String(data=text))
         self.get_logger().info(f"model refined after period {index}: {text.splitlines()[0]}")
-
-    def _settling_periods(self) -> int:
-        """Periods the loop needs after a stop or restart (the controller's model; 1 without one)."""
-        model = getattr(self.controller, "model", None)
-        if model is None:
-            return 1
-        return settling_periods(model.poles, self.reference_lpm.size / self.rate_hz)
 
     def _not_learned(self) -> None:
         """A played period the controller must not learn from: it still moves its plant state on.
