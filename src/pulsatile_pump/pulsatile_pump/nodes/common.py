@@ -357,7 +357,12 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     node: Node | None = None
     code = 0
     try:
-        node = factory()
+        try:
+            node = factory()
+        except RuntimeError:  # rclpy's RCLError: the context is gone while the node was made
+            if rclpy.ok():
+                raise
+            return 0  # a SIGINT/SIGTERM during start-up (the graph stopping): stopped, not failed
         executor = make_executor()
         executor.add_node(node)
         # spin_once in a loop: the events executor's spin() was measured here to ignore
