@@ -218,12 +218,26 @@ def collect_from_graph(
         rclpy.try_shutdown()
     if not flow_blocks:
         raise IdentificationError("no `flow` samples arrived: is the flow sensor (or sim_pump) running?")
+    flow_t, flow = time_ordered_lpm(flow_blocks)
+    return lined_up_at_marks(table, flow_t, flow, marks_s, sensor, rate_hz)
+
+
+def time_ordered_lpm(flow_blocks: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """`flow` blocks (t s, m³/s) as one series in time order (t s, l/min): blocks may arrive out of order."""
     flow_t = np.concatenate([b[0] for b in flow_blocks])
-    flow = np.concatenate([b[1] for b in flow_blocks]) * ri.LPM_PER_M3S
+    flow = np.concatenate([b[1] for b in flow_blocks]) * LPM_PER_M3S
     order = np.argsort(flow_t, kind="stable")
-    flow_t, flow = flow_t[order], flow[order]
-    marks = np.searchsorted(flow_t, np.asarray(marks_s) - 1e-9)  # first flow sample at or after each
-    return trim_to_programme(*lined_up(table, flow_t, flow, marks[marks < flow_t.size], sensor, rate_hz))
+    return flow_t[order], flow[order]
+
+
+def lined_up_at_marks(
+    table: np.ndarray, flow_t: np.ndarray, flow_lpm: np.ndarray, marks_s: list[float],
+    sensor: SensorDynamics | None, rate_hz: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The programme lined up with the flow (`lined_up`), the period starts (sync marks, s on the
+    flow's clock) given as the first flow sample at or after each, trimmed to the programme."""
+    marks = np.searchsorted(flow_t, np.asarray(marks_s) - 1e-9)
+    return trim_to_programme(*lined_up(table, flow_t, flow_lpm, marks[marks < flow_t.size], sensor, rate_hz))
 
 
 FLOW_BEFORE_PROGRAMME_S = 1.0

@@ -81,7 +81,7 @@ class GraphIdentification:
         """(IdentificationResult, its summary); raises IdentificationError with the reason."""
         # imported here: the identification stack (and cli.identify's figures) is not needed
         # to start the supervisor, only to answer this service
-        from ..cli.identify import held_values_at, lined_up, trim_to_programme
+        from ..cli.identify import held_values_at, lined_up_at_marks, time_ordered_lpm, trim_to_programme
         from ..core.identification import IdentificationConfig, fit_from_data, programme_table
         from ..core.identification.errors import IdentificationError
 
@@ -135,10 +135,7 @@ class GraphIdentification:
             spinner.join(timeout=5.0)
             executor.remove_node(node)
             node.destroy_node()
-        flow_t = np.concatenate([b[0] for b in flow])
-        flow_lpm = np.concatenate([b[1] for b in flow]) * ri.LPM_PER_M3S
-        order = np.argsort(flow_t, kind="stable")
-        flow_t, flow_lpm = flow_t[order], flow_lpm[order]
+        flow_t, flow_lpm = time_ordered_lpm(flow)
         gaps = int(np.count_nonzero(np.diff(flow_t) > 1.5 / rate_hz))
         if gaps:
             raise IdentificationError(f"{gaps} gaps in the flow while the programme played: the reader "
@@ -153,9 +150,7 @@ class GraphIdentification:
             u = held_values_at(flow_t[inside], duty_t, np.concatenate([b[1] for b in duty]))
             t, u, q = trim_to_programme(flow_t[inside], u, flow_lpm[inside])
         else:
-            marks = np.searchsorted(flow_t, np.asarray(marks_s) - 1e-9)  # first flow sample at/after each
-            t, u, q = trim_to_programme(*lined_up(table, flow_t, flow_lpm, marks[marks < flow_t.size],
-                                                  sensor, rate_hz))
+            t, u, q = lined_up_at_marks(table, flow_t, flow_lpm, marks_s, sensor, rate_hz)
         self.last_sample_s = float(flow_t.max())
         result = fit_from_data(t, u, q, config, model.actuator, model.input_full_scale_counts, sensor)
         return result, f"identified from {t.size} samples ({t.size / rate_hz:.1f} s of programme)"
