@@ -4,7 +4,9 @@ Runs the fault tests (serial link, bridge, the twin's lab faults, graph nodes, f
 recorder) as they run in `make test`, collects the FAULT line each scenario prints (injected,
 detected, recovered, data lost, time to safe state), prints them as a table and writes
 bench/results/faults.json.
-Data lost must be zero everywhere; the script exits 1 otherwise or when a scenario fails.
+Data lost must be zero, or within the allowance the line states ("50 ms of at most 1000 ms":
+a SIGKILLed recorder loses the chunk it had not flushed); the script exits 1 otherwise or
+when a scenario fails.
 """
 
 from __future__ import annotations
@@ -28,6 +30,17 @@ SUITES = [
     "test/integration/test_faults_recorder.py",
 ]
 LINE = re.compile(r"^(FAULT|SAFETY) (?P<what>[^:]+): (?P<rest>.*)$")
+ALLOWANCE = re.compile(r"^(?P<lost>[0-9.]+)\s*(?P<unit>\w*) of at most (?P<allowed>[0-9.]+)\s*(?P=unit)\b")
+
+
+def data_lost(value: str) -> bool:
+    """True when the row lost data beyond what it states it may lose."""
+    value = value.strip()
+    allowance = ALLOWANCE.match(value)
+    if allowance:
+        return float(allowance["lost"]) > float(allowance["allowed"])
+    counts = [part.split()[0] for part in value.split("/") if part.split()]
+    return any(count not in ("0", "-") for count in counts)
 
 
 def parse(line: str) -> dict[str, str] | None:
@@ -60,7 +73,7 @@ def main() -> int:
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = {"faults": rows, "pytest": summary, "failed": failed}
     (RESULTS / "faults.json").write_text(json.dumps(out, indent=2))
-    lost = [r for r in rows if r.get("data lost", "0").split()[0] not in ("0", "-")]
+    lost = [r for r in rows if data_lost(r.get("data lost", "0"))]
     if run.returncode != 0 or lost:
         print(f"FAILED: pytest exit {run.returncode}; data lost in {[r['fault'] for r in lost]}")
         return 1
