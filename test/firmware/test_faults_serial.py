@@ -24,6 +24,8 @@ from pulsatile_pump import ros_interface as ri
 pytestmark = [pytest.mark.firmware, pytest.mark.slow]
 
 SAMPLES = 400  # 0.4 s periods at 1 kHz keep the runs short
+MIN_PERIODS = 8
+"""Full periods each scenario plays before it is judged."""
 RNG = np.random.default_rng(11)
 TABLES = [np.clip(0.45 + 0.25 * np.sin(2 * np.pi * np.arange(SAMPLES) / SAMPLES + k)
                   + 0.02 * RNG.standard_normal(SAMPLES), 0.0, 1.0) for k in range(4)]
@@ -49,15 +51,17 @@ def _link_counts(probe) -> dict[str, int]:
     }
 
 
+def _full_period_starts(log, last_s: float) -> list[float]:
+    """Firmware times (s) of each SYNC edge that begins a complete period (the next edge a
+    period later; a restart or a stop between the edges is not a full period)."""
+    starts = [t for t in log.rising("SYNC") if t < last_s]
+    return [a for a, b in itertools.pairwise(starts) if abs((b - a) - SAMPLES * 1e-3) <= 1e-3]
+
+
 def _played_periods(log, last_s: float) -> list[np.ndarray]:
     """Duty at the middle of every sample of each complete period (between SYNC edges)."""
-    starts = [t for t in log.rising("SYNC") if t < last_s]
-    periods = []
-    for a, b in itertools.pairwise(starts):
-        if abs((b - a) - SAMPLES * 1e-3) > 1e-3:
-            continue  # a restart or a stop between the edges: not a full period
-        periods.append(np.array([log.duty_at(a + (i + 0.5) * 1e-3) for i in range(SAMPLES)]))
-    return periods
+    return [np.array([log.duty_at(a + (i + 0.5) * 1e-3) for i in range(SAMPLES)])
+            for a in _full_period_starts(log, last_s)]
 
 
 def _matches_something_sent(played: np.ndarray, sent: list[tuple[int, float]]) -> bool:
@@ -68,10 +72,12 @@ def _matches_something_sent(played: np.ndarray, sent: list[tuple[int, float]]) -
     return bool(np.max(np.abs(played)) < 1e-9)  # stopped: the safe state
 
 
-def _drive(probe, harness, seconds: float, sent: list[tuple[int, float]], during=None) -> None:
+def _drive(probe, harness, seconds: float, sent: list[tuple[int, float]], during=None,
+           min_periods: int = 0) -> None:
     """Publish a new table or offset every 0.6 s of the firmware's time, as a supervisor would,
-    for `seconds` of it (simavr runs slower than real time on a loaded machine: a wall-clock
-    drive would play fewer periods).
+    for `seconds` of it and until `min_periods` full periods have played (simavr runs slower
+    than real time on a loaded machine, and a loaded bridge misses more heartbeats, so the
+    firmware stops and restarts more often: a fixed span would judge fewer periods).
 
     `sent` gets every (table, offset) pair the firmware may legitimately combine: any table
     sent with any offset sent (or none), since either can change at the next boundary.
@@ -81,7 +87,8 @@ def _drive(probe, harness, seconds: float, sent: list[tuple[int, float]], during
     tables: set[int] = set()
     offsets: set[float] = {0.0}
     step, next_s = 0, start
-    while (now_s := harness.log().end_s) < start + seconds:
+    while ((now_s := harness.log().end_s) < start + seconds
+           or len(_full_period_starts(harness.log(), now_s)) < min_periods):
         assert time.monotonic() < guard, f"the firmware ran {now_s - start:.1f} of {seconds} s"
         if now_s >= next_s:
             if step % 2 == 0:
@@ -101,14 +108,15 @@ def _drive(probe, harness, seconds: float, sent: list[tuple[int, float]], during
 
 
 def _run_scenario(name, harness, probe, bridge_factory, tmp_path, *, error_rate=0.0, drop_rate=0.0,
-                  during=None, seconds=6.0):
+                  during=None, seconds=6.0, min_periods=MIN_PERIODS):
     proxy = SerialFaultProxy(harness.link, tmp_path / "noisy_tty", byte_error_rate=error_rate,
                              drop_rate=drop_rate, seed=21).start()
     try:
         bridge_factory(proxy.link_path, heartbeat_timeout_s=0.5)
         probe.spin_until(lambda: _connected(probe), 60, what="bridge connected through the line")
         sent: list[tuple[int, float]] = []
-        _drive(probe, harness, seconds, sent, during=(lambda step: during(proxy, step)) if during else None)
+        _drive(probe, harness, seconds, sent, during=(lambda step: during(proxy, step)) if during else None,
+               min_periods=min_periods)
         probe.spin_for(1.0)
         # a loaded machine can still be reconnecting after a late outage: give it up to 10 s more
         deadline = time.monotonic() + 10.0
@@ -136,7 +144,7 @@ def test_byte_corruption_never_applies_a_wrong_duty(harness, probe, bridge_facto
     periods, wrong, injected, detected, connected = _run_scenario(
         f"corruption {error_rate:g}", harness, probe, bridge_factory, tmp_path, error_rate=error_rate
     )
-    assert len(periods) >= 8
+    assert len(periods) >= MIN_PERIODS
     assert not wrong, f"periods {wrong} played a duty that was never sent"
     assert injected > 0 and detected > 0
     assert connected
@@ -146,7 +154,7 @@ def test_dropped_bytes_never_apply_a_wrong_duty(harness, probe, bridge_factory, 
     periods, wrong, injected, detected, connected = _run_scenario(
         "drops 2e-3", harness, probe, bridge_factory, tmp_path, drop_rate=2e-3
     )
-    assert len(periods) >= 8 and not wrong and injected > 0 and detected > 0 and connected
+    assert len(periods) >= MIN_PERIODS and not wrong and injected > 0 and detected > 0 and connected
 
 
 def test_garbage_burst_is_survived(harness, probe, bridge_factory, tmp_path):
@@ -157,7 +165,7 @@ def test_garbage_burst_is_survived(harness, probe, bridge_factory, tmp_path):
     periods, wrong, injected, _detected, connected = _run_scenario(
         "garbage burst", harness, probe, bridge_factory, tmp_path, during=burst
     )
-    assert len(periods) >= 8 and not wrong and injected >= 6000 and connected
+    assert len(periods) >= MIN_PERIODS and not wrong and injected >= 6000 and connected
 
 
 def test_port_vanishing_and_coming_back_reconnects(harness, probe, bridge_factory, tmp_path):

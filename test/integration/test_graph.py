@@ -355,8 +355,11 @@ def test_stamps_are_ros_time_from_the_wall_time_the_run_began(graph_run):
         assert np.all(np.diff([_ns(m.header.stamp) for m in messages]) > 0), f"{name}: stamps go back"
     logged = np.array([log_ns for log_ns, _ in found["/flow"]])
     stamps = np.array([_ns(m.header.stamp) for m in flow])
-    assert np.all(logged >= stamps) and logged[-1] <= graph.ended_ns  # bag time: /clock, same date
     ends = stamps + np.array([round(len(m.flow_m3_per_s) * m.sample_period_s * 1e9) for m in flow])
+    # bag time is /clock on the same mapping: never before a block's stamp, never past the rig's
+    # own time (the end of the last block recorded, plus a period the pump may have played on);
+    # not the wall clock: lockstep runs the rig faster or slower than real time with the load
+    assert np.all(logged >= stamps) and logged[-1] <= ends[-1] + 1_000_000_000
     assert np.all(np.abs(ends[:-1] - stamps[1:]) <= 1)  # block after block, no gap
     metrics = [m for _, m in found["/period_metrics"] if m.period_index >= 0]
     assert [m.period_index for m in metrics][:PERIODS] == list(range(PERIODS))
