@@ -85,3 +85,31 @@ def test_rig_rejects_bad_config_and_input():
         RigConfig.from_parameters({"rig.bogus": 1})
     with pytest.raises(PumpConfigError, match="duty"):
         SimulatedRig(paper_model()).run(np.array([0.1, np.nan]))
+
+
+def test_a_load_step_carries_the_running_state_and_refuses_what_a_running_rig_cannot_change():
+    """changed_rig: the same samples as one rig until the step, the windkessel's pressure goes on
+    without a jump, and the sensor's dynamics or the seed cannot change while it runs."""
+    from dataclasses import replace
+
+    from pulsatile_pump.core.control.scenarios import changed_rig, mismatched_plant
+
+    config = RigConfig(seed=3, windkessel_resistance_pa_s_per_m3=8.9e8,
+                       windkessel_compliance_m3_per_pa=1.7e-9)
+    duty = 0.4 + 0.2 * np.sin(2 * np.pi * np.arange(2000) / 1000)
+    whole, stepped = SimulatedRig(paper_model(), config), SimulatedRig(paper_model(), config)
+    reference = whole.run(duty)
+    first = stepped.run(duty[:1000])
+    same = changed_rig(stepped, paper_model())  # a "step" to the same plant changes nothing
+    second = same.run(duty[1000:])
+    assert np.array_equal(np.concatenate([first.flow_lpm, second.flow_lpm]), reference.flow_lpm)
+    assert np.array_equal(np.concatenate([first.pressure_pa, second.pressure_pa]), reference.pressure_pa)
+
+    lower = changed_rig(SimulatedRig(paper_model(), config), mismatched_plant(paper_model(), gain_factor=0.9))
+    assert lower.time_s == 0.0 and lower.config == config
+    for field, value in [("sensor_cutoff_hz", 40.0), ("sensor_delay_s", 0.005), ("seed", 4),
+                         ("windkessel_compliance_m3_per_pa", 2e-9)]:
+        with pytest.raises(PumpConfigError, match=f"rig.{field}"):
+            changed_rig(stepped, paper_model(), replace(config, **{field: value}))
+    noisier = changed_rig(stepped, paper_model(), replace(config, noise_rms_lpm=0.05, dead_band_duty=0.03))
+    assert noisier.config.noise_rms_lpm == 0.05

@@ -31,6 +31,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,8 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
 from .. import ros_interface as ri
+from ..core.control.scenarios import changed_rig
+from ..core.errors import PumpConfigError
 from ..core.model import paper_model
 from ..core.rig import RigConfig, SimulatedRig
 from .common import (
@@ -55,6 +58,7 @@ from .common import (
     specs_from_values,
 )
 from .diagnostics import DiagnosticsPublisher, Health
+from .plant_changes import RUNNING_PREFIXES, PlantChanges, fixed_while_running
 from .pressure_channels import SimPressure
 
 SIM_ANALOG_TOPIC = "sim/analog"
@@ -114,6 +118,10 @@ SPECS = [
               "recorder acknowledging on `recorded`"),
     ParamSpec("recorder_window_s", 0.5, "lockstep: sample seconds the pump may run ahead of the "
               "recorder's acknowledgement, s", 0.001, 60.0),
+    ParamSpec("plant_change_period", 0, "period at whose start a run-time plant.* / rig.* change "
+              "(a load step) applies (0, or one already begun: the next period)", 0, 10**9),
+    ParamSpec("plant_change_file", "", "rig file (plant.*, rig.*, as sim_rig.yaml) the rig changes to "
+              "at the start of plant_change_period: a scheduled load step ('' = none)", read_only=True),
 ]
 
 RECORDER_WINDOW_MAX_BLOCKS = ri.STREAM_QOS.depth // 2
@@ -122,11 +130,11 @@ covers the recorder's acknowledgement interval and the messages in flight."""
 
 
 def plant_and_rig_specs() -> list[ParamSpec]:
-    """plant.* (true plant, default the paper's) and rig.* (unmodelled effects), fixed at start."""
-    plant = paper_model().to_parameters("plant.")
-    return specs_from_values(plant, "true plant", MODEL_RANGES, read_only=True) + specs_from_values(
-        RigConfig().to_parameters("rig."), "simulated rig", RIG_RANGES, read_only=True
-    )
+    """plant.* (true plant, default the paper's) and rig.* (unmodelled effects). Both may be set
+    while running (a load step, nodes/plant_changes.py) except what a running rig cannot change."""
+    plant = specs_from_values(paper_model().to_parameters("plant."), "true plant", MODEL_RANGES)
+    rig = specs_from_values(RigConfig().to_parameters("rig."), "simulated rig", RIG_RANGES)
+    return plant + [replace(spec, read_only=fixed_while_running(spec.name)) for spec in rig]
 
 
 class SimPump(Node):
@@ -134,8 +142,12 @@ class SimPump(Node):
 
     def __init__(self) -> None:
         super().__init__("sim_pump")
-        self.params = ParameterGuard(self, SPECS + plant_and_rig_specs(), validate=self._check)
+        self.plant_changes = PlantChanges()
+        self.rig: SimulatedRig | None = None
+        self.params = ParameterGuard(self, SPECS + plant_and_rig_specs(), validate=self._check,
+                                     on_change=self._on_parameters)
         self.rig = self._build_rig(self.params.values)
+        self._schedule_change_file()
         self.rate_hz = self.rig.config.sample_rate_hz
         self._cond = threading.Condition()
         self._stop_thread = threading.Event()
@@ -209,7 +221,9 @@ class SimPump(Node):
         )
 
     def _check(self, candidate: dict[str, Any]) -> None:
-        self._build_rig(candidate)
+        target = self._build_rig(candidate)
+        if self.rig is not None:
+            changed_rig(self.rig, target.plant, target.config)  # refuses another plant order
         rate_hz = float(candidate.get("rig.sample_rate_hz", RigConfig().sample_rate_hz))
         blocks = float(candidate["recorder_window_s"]) * rate_hz / int(candidate["block_size"])
         if blocks > RECORDER_WINDOW_MAX_BLOCKS:
@@ -219,6 +233,29 @@ class SimPump(Node):
                 f"{candidate['block_size']} samples; allowed (0, {longest:g}] s (at most "
                 f"{RECORDER_WINDOW_MAX_BLOCKS} blocks, half the stream queue depth)"
             )
+
+    def _schedule_change_file(self) -> None:
+        path = str(self.params["plant_change_file"])
+        if not path:
+            return
+        try:
+            target = SimulatedRig.load(path, self.get_name())
+            changed_rig(self.rig, target.plant, target.config)
+        except (OSError, PumpConfigError) as exc:
+            raise StartupError(f"sim_pump: plant_change_file {path}: {exc}") from None
+        self.plant_changes.request(target, {f"plant_change_file {path}"},
+                                   int(self.params["plant_change_period"]))
+
+    def _on_parameters(self, names: set[str]) -> None:
+        """A plant.* / rig.* change: queued for the start of period plant_change_period."""
+        names = {name for name in names if name.startswith(RUNNING_PREFIXES)}
+        if not names:
+            return
+        with self._cond:
+            self.plant_changes.request(self._build_rig(self.params.values), names,
+                                       int(self.params["plant_change_period"]))
+        self.get_logger().info(f"rig change queued for period {self.params['plant_change_period']} "
+                               f"or the next to start: {sorted(names)}")
 
     # -- subscriptions (executor thread) ------------------------------------------------------
 
@@ -444,6 +481,7 @@ class SimPump(Node):
                         duty, starts, ends = step
                     if starts:
                         self.period_index += 1
+                        self.rig = self.plant_changes.apply_if_due(self.rig, self.period_index)
                         if self.params["publish_flow"]:
                             self.period_pub.publish(ri.pack_period_start(self.period_index, self.rig.time_s,
                                                                            self.rig_clock, self.get_name()))
@@ -605,6 +643,7 @@ class SimPump(Node):
             "speed_x_real_time": self.rig.time_s / wall if wall > 0 else 0.0,
             "update_latency_mean_ms": float(1e3 * lat.mean()) if lat.size else None,
             "update_latency_max_ms": float(1e3 * lat.max()) if lat.size else None,
+            **self.plant_changes.status(),
             "last_error": self.last_error,
         }
 

@@ -86,16 +86,32 @@ def perturbed_model(model: PumpModel) -> PumpModel:
 def changed_rig(rig: SimulatedRig, plant: PumpModel, config: RigConfig | None = None) -> SimulatedRig:
     """The same rig, running, after a load step: a new plant (same order) from the next sample.
 
-    The plant's filter state, the sensor's line, the clock and the noise stream carry over, so
-    the change happens mid-run as a clamp or a swapped test section would make it (the state
-    is the discrete filter's, reused with the new coefficients: the step's own transient).
+    The plant's filter state, the sensor's line, the downstream load's state, the clock and the
+    noise stream carry over, so the change happens mid-run as a clamp or a swapped test section
+    would make it (the state is the discrete filter's, reused with the new coefficients: the
+    step's own transient). What a running rig cannot change (its sample rate, the sensor's
+    dynamics, the downstream load, the seed) is refused, naming the field.
     """
-    changed = SimulatedRig(plant, config or rig.config)
+    config = config or rig.config
+    for name in RIG_FIXED_WHILE_RUNNING:
+        if getattr(config, name) != getattr(rig.config, name):
+            raise PumpConfigError(f"rig.{name}", getattr(config, name),
+                                  f"the running rig's {getattr(rig.config, name)!r} (fixed while it runs)")
+    changed = SimulatedRig(plant, config)
     if changed._plant_state.shape != rig._plant_state.shape:
         raise PumpConfigError("plant.denominator", list(plant.denominator),
                               f"the running plant's order ({rig._plant_state.size})")
     changed._plant_state = rig._plant_state.copy()
     changed._sensor = rig._sensor
+    changed._load = rig._load
     changed._samples = rig._samples
     changed._rng = rig._rng
     return changed
+
+
+RIG_FIXED_WHILE_RUNNING = (
+    "sample_rate_hz", "sensor_cutoff_hz", "sensor_filter_order", "sensor_delay_s", "seed",
+    "windkessel_resistance_pa_s_per_m3", "windkessel_compliance_m3_per_pa",
+    "windkessel_characteristic_impedance_pa_s_per_m3", "windkessel_outflow_pressure_pa",
+)
+"""RigConfig fields a load step cannot change (the rest, noise, dead band, drift, can)."""
