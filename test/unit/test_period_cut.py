@@ -127,3 +127,23 @@ def test_a_plant_too_slow_for_the_horizon_and_a_bad_residual():
     assert transient_periods(control.tf([1.0], [100.0, 1.0]), 1.0) == TRANSIENT_HORIZON_PERIODS
     with pytest.raises(PumpConfigError, match="restart_residual"):
         transient_periods(control.tf([1.0], [1.0, 1.0]), 1.0, residual=0.0)
+
+
+@pytest.mark.parametrize("ratio", [0.995, 1.0, 1.00005, 1.005])
+def test_gaps_of_whole_periods_are_missed_edges_and_other_gaps_are_not(ratio):
+    """A gap of m + 1 periods of this clock (each edge on the DAQ's grid) counts m missed edges;
+    a stop or reset restarts off the grid and counts none, nor does anything before a length
+    is known."""
+    lengths = PeriodLengths(1000)
+    assert lengths.edges_missed(2000) == 0  # nothing known yet
+    rng = np.random.default_rng(3)
+    edges = np.floor(np.cumsum(np.full(40, 1000 * ratio)) + rng.uniform(0, 1))
+    for length in np.diff(edges[:20]).astype(int):
+        assert lengths.judge(int(length)) == ""
+    for missed in (1, 2, 3):
+        gap = int(edges[20 + missed + 1] - edges[20])
+        assert lengths.edges_missed(gap) == missed, gap
+        assert lengths.judge(gap) != ""  # still not learned: the cut period holds the missed edge
+    period = 1000 * ratio
+    off_grid = [round(1.5 * period), round(2 * period) + 40, round(2 * period) - 40, round(0.6 * period)]
+    assert [lengths.edges_missed(gap) for gap in off_grid] == [0, 0, 0, 0]

@@ -72,6 +72,24 @@ class PeriodLengths:
         return (f"next period start after {length_samples} samples, where this clock's periods end "
                 f"after {expected:.1f} +- {allowed:.1f} (a reset, stop or missing edge inside the period)")
 
+    def edges_missed(self, length_samples: int) -> int:
+        """Sync edges missed when a gap of this length is m + 1 whole periods of this clock (m >= 1).
+
+        The firmware plays period after period on its clock; an edge the DAQ did not see (a
+        glitch on the sync line) makes the gap (m + 1) L, each of the m + 1 edges quantised
+        (|q| < 1 per edge) and L known to `allowed()`: within (m + 1) allowed() of (m + 1)
+        expected(). A stop or reset restarts the period at a moment unrelated to the grid, so it
+        lands there by chance only (about (m + 1) 2 allowed() / L: ~0.5 % for one missed edge at
+        N = 1000). 0 when the gap is no whole number of periods, or before a length is known.
+        """
+        if not self._lengths:
+            return 0
+        expected, allowed = self.expected(), self.allowed()
+        periods = round(length_samples / expected)
+        if periods < 2 or abs(length_samples - periods * expected) > periods * allowed:
+            return 0
+        return periods - 1
+
 
 RESTART_RESIDUAL = 0.01
 """Mean error a restart's transient may leave in a learned period, as a share of the flow's

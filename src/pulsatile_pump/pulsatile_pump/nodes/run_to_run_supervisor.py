@@ -110,6 +110,7 @@ class RunToRunSupervisor(Node):
         self._last_start: tuple[int, float] | None = None
         self._skip_next = ""  # why the next periods start with a transient (not learned)
         self._skip_left = 0  # how many (core.period_cut.transient_periods)
+        self._skip_from: float | None = None  # start of the period the skip came from, rig s
         self.last_error = ""
         self._times: list[np.ndarray] = []
         self._flows: list[np.ndarray] = []
@@ -391,6 +392,7 @@ class RunToRunSupervisor(Node):
         count = 1 if model is None else transient_periods(model.transfer_function,
                                                                self.reference_lpm.size / self.rate_hz)
         self._skip_next, self._skip_left = f"{reason} (one of the {count} its transient reaches)", count
+        self._skip_from = None
 
     def _score(self, index: int, start: float, t_s: np.ndarray, flow_m3s: np.ndarray, length: int,
                problem: str) -> None:
@@ -404,12 +406,18 @@ class RunToRunSupervisor(Node):
         row: dict[str, float] = {
             "period_index": float(index), "start_time_s": start, "samples": float(n - period.missing)
         }
+        if self._skip_from is not None:  # the first period after one that ended wrong
+            if self.lengths.edges_missed(round((start - self._skip_from) * self.rate_hz)):
+                self._skip_left = 0  # whole periods later: its next edge was missed while the
+                # pump played on (core.period_cut.PeriodLengths.edges_missed), no restart
+            self._skip_from = None
         if self._skip_left > 0:
             period.problems.append(self._skip_next)
             self._skip_left -= 1
         if problem:  # the rig stopped or reset inside it: the next periods start from that
             period.problems.append(problem)
             self._skip_after("period after one that did not end where this clock's periods end")
+            self._skip_from = start
         row["complete"] = float(period.missing == 0)
         if period.missing == n:
             self.incomplete_periods += 1
