@@ -51,7 +51,7 @@ from scipy import linalg
 
 from ..errors import PumpConfigError, require_range
 from ..model import PumpModel
-from ..sensor import SensorDynamics
+from ..sensor import SensorDynamics, SensorLine
 from ..waveform import FourierWaveform
 from .inversion import periodic_inversion_duty
 from .learning_law import HarmonicLearningLaw, LawSettings, ratio_prior_variance
@@ -181,6 +181,10 @@ class IterativeLearningController:
         self.last_update_cpu_s = 0.0
         self.last_active_bounds = 0
         self.last_noise_rms_lpm = 0.0
+        # the model's flow in the loop over the period played last (l/min): the sensor's picture
+        # of a period starts with the end of the one before (None: taken as periodic)
+        self._previous_predicted: np.ndarray | None = model.nonlinearity.physical_flow(
+            np.zeros(samples)) if sensor is not None else None
 
     @property
     def offset_duty(self) -> float:
@@ -253,11 +257,24 @@ class IterativeLearningController:
         plant = np.abs(lifted.plant_response(frequency)) ** 2
         return step_counts**2 / 12.0 * slope * plant * self.removable_noise_gain
 
-    def _through_sensor(self, flow_lpm: np.ndarray) -> np.ndarray:
-        """The flow as the sensor shows it (periodic: the period's own end stands for the last's)."""
+    def _through_sensor(self, flow_lpm: np.ndarray, previous_lpm: np.ndarray | None = None) -> np.ndarray:
+        """The flow as the sensor shows it (l/min).
+
+        previous_lpm: the flow over the period before. The sensor (filter and delay) is causal,
+        so the first tens of ms of its picture of a period are the end of the last one; when
+        the table or the transient changes from one period to the next, taking the period as
+        periodic (its own end standing for the last's) puts the difference of the two ends,
+        blown up by the sensor's inverse, into what the model missed (with a 10 Hz filter and
+        a few ms of delay, period 2's step was 3-7 times period 1's error). Without it (None):
+        periodic.
+        """
         if self.sensor is None:
             return flow_lpm
-        return np.fft.irfft(np.fft.rfft(flow_lpm) * self._sensor_response, n=flow_lpm.size)
+        if previous_lpm is None:
+            return np.fft.irfft(np.fft.rfft(flow_lpm) * self._sensor_response, n=flow_lpm.size)
+        line = SensorLine(self.sensor, self.rate_hz, rest_lpm=float(previous_lpm[0]))
+        line.run(previous_lpm)
+        return line.run(flow_lpm)
 
     def _before_sensor(self, filtered_lpm: np.ndarray) -> np.ndarray:
         """A metric-filtered difference of measured flows taken back to the flow in the loop."""
@@ -305,7 +322,13 @@ class IterativeLearningController:
         # seen through the sensor; with a delayed update the table played is an older one than
         # z, which is why the estimate is built for z rather than taken as measured)
         predicted = lifted.flow(played_coefficients, self.start_state)
-        predicted_measured = lifted.filtered(self._through_sensor(predicted))
+        # the model's prediction is compared with the measurement through the sensor as it
+        # ran (from the period before); what it missed, err, repeats from period to period
+        # (what changes between periods is the model's: the table and its transient), so
+        # measured - S(previous, predicted) = S(err) and err comes back through the inverse
+        predicted_measured = lifted.filtered(self._through_sensor(predicted, self._previous_predicted))
+        if self.sensor is not None:
+            self._previous_predicted = predicted
         measured_filtered = lifted.filtered(measured)
         missed = self._before_sensor(measured_filtered - predicted_measured)
         expected = lifted.filtered(lifted.flow(self.coefficients)) + missed
@@ -394,7 +417,10 @@ class IterativeLearningController:
         and the next transient correction would be aimed at the wrong state. Returns the table
         to publish (the same learned table, corrected for the state it will start in).
         """
-        self._played(self._committed.popleft())
+        played = self._committed.popleft()
+        if self.sensor is not None:
+            self._previous_predicted = self.lifted.flow(played, self.start_state)
+        self._played(played)
         return self.table()
 
     def _played(self, played_coefficients: np.ndarray) -> None:
