@@ -32,7 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
 
 from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
-from pulsatile_pump.core.control.ilc import IterativeLearningController  # noqa: E402
+from pulsatile_pump.core.control.ilc import IlcSettings, IterativeLearningController  # noqa: E402
+from pulsatile_pump.core.control.learning_law import identified_uncertainty  # noqa: E402
 from pulsatile_pump.core.control.modes import with_quadrants  # noqa: E402
 from pulsatile_pump.core.control.optimum import constrained_optimum  # noqa: E402
 from pulsatile_pump.core.control.scenarios import changed_rig  # noqa: E402
@@ -153,7 +154,9 @@ def run_rig(task: tuple[int, dict, int, int]) -> dict:
     opt_after = constrained_optimum(SimulatedRig(after, quiet), WAVEFORM, spacing_s=0.01, row_step=4,
                                     iterations=10).error.mean_pct
     try:
-        controller = IterativeLearningController(model, WAVEFORM, sensor=config.sensor)
+        settings = IlcSettings(**identified_uncertainty(identified.report["parameters"],
+                                                        identified.report["std_errors"]))
+        controller = IterativeLearningController(model, WAVEFORM, settings=settings, sensor=config.sensor)
     except PumpConfigError as exc:
         row.update({"error": str(exc)})
         return row

@@ -145,9 +145,12 @@ class IterativeLearningController:
         safe = np.where(gain > MIN_SENSOR_GAIN, self._sensor_response, 1.0)
         self._sensor_inverse = np.where(gain > MIN_SENSOR_GAIN, 1.0 / safe, 0.0)
         law = self.settings.law()
+        harmonics_hz = np.arange(self._row_band) / waveform.period_s
         self.law = HarmonicLearningLaw(
             self._row_band, self._rows, law,
-            ratio_prior_variance(model, np.arange(self._row_band) / waveform.period_s, law),
+            ratio_prior_variance(model, harmonics_hz, law),
+            change_prior_variance=np.maximum(ratio_prior_variance(model, harmonics_hz, law),
+                                             ratio_prior_variance(model, harmonics_hz, LawSettings())),
         )
         self.harmonic_hz = bins[self._band]
         actuator = model.actuator
@@ -276,6 +279,13 @@ class IterativeLearningController:
         line.run(previous_lpm)
         return line.run(flow_lpm)
 
+    def carry_sensor_history(self, old: IterativeLearningController) -> None:
+        """A rebuilt ILC on the running rig: the flow the sensor last saw is the old one's (the
+        same period length), else the periodic picture (None)."""
+        previous = old._previous_predicted
+        same = previous is not None and previous.size == self.reference_lpm.size and self.sensor is not None
+        self._previous_predicted = previous.copy() if same else None
+
     def _before_sensor(self, filtered_lpm: np.ndarray) -> np.ndarray:
         """A metric-filtered difference of measured flows taken back to the flow in the loop."""
         if self.sensor is None:
@@ -384,7 +394,7 @@ class IterativeLearningController:
             removable, self.noise_bins(noise, relative=True),
             to_virtual=lambda bins: np.fft.rfft(rows_of(bins) / scale)[:band],
             to_flow=lambda bins: np.fft.rfft(rows_of(bins) * scale)[:band],
-            virtual_scale=virtual_scale,
+            virtual_scale=virtual_scale, table_virtual=spectrum @ self.coefficients,
         )
         weight = np.full(band, 2.0)
         weight[0] = 1.0  # Parseval over the rows' rfft

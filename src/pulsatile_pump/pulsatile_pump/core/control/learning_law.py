@@ -79,6 +79,34 @@ class LawSettings:
         require_range("ilc.mismatch_tolerance", self.mismatch_tolerance, 0.01, 1.0)
 
 
+IDENTIFIED_STANDARD_ERRORS = 3.0  # an identified parameter's prior error: this many standard errors
+
+
+def identified_uncertainty(parameters: dict[str, float], std_errors: dict[str, float]) -> dict[str, float]:
+    """The law's parameter errors (model_uncertainty, resonance_uncertainty, damping_uncertainty)
+    from an identification's estimates and standard errors (`identify_rig(...).report`).
+
+    The defaults (gain +-30 %, resonance +-30 %, damping x3) stand for a model a user wrote
+    down; an identified model is known to its standard errors, and a prior 1000 times wider
+    than that kept the steps near its resonance at a few % of the error for dozens of periods
+    (c = conj(g^)/(|g^|^2 + var g) with var g up to 1000) and let g^ wander there on tiny
+    steps. Each error is IDENTIFIED_STANDARD_ERRORS of the estimate's (relative; damping as a
+    factor), within the settings' ranges. A structure without a resonance keeps the prior that
+    holds any resonance (`ratio_prior_variance`).
+    """
+    k = IDENTIFIED_STANDARD_ERRORS
+
+    def relative(name: str) -> float:
+        value, error = abs(parameters.get(name, 0.0)), std_errors.get(name, np.inf)
+        return float(k * error / value) if value > 0.0 and np.isfinite(error) else np.inf
+
+    return {
+        "model_uncertainty": float(np.clip(relative("dc_gain"), 0.01, 2.0)),
+        "resonance_uncertainty": float(np.clip(relative("resonance_hz"), 0.0, 0.9)),
+        "damping_uncertainty": float(np.clip(np.exp(relative("damping")), 1.0, 10.0)),
+    }
+
+
 UNMODELLED_RESONANCE_HZ = (3.0, 15.0)  # where a rig's resonance may be (issue 12's range)
 UNMODELLED_DAMPING = (0.02, 0.1, 0.3)
 
@@ -132,7 +160,8 @@ class HarmonicLearningLaw:
     """Per-harmonic Kalman filter on the removable error and on the rig/model ratio, change detector."""
 
     def __init__(self, bins: int, samples: int, settings: LawSettings | None = None,
-                 ratio_prior_variance: np.ndarray | None = None, counts_per_relative: float = 1.0):
+                 ratio_prior_variance: np.ndarray | None = None, counts_per_relative: float = 1.0,
+                 change_prior_variance: np.ndarray | None = None):
         self.settings = s = settings or LawSettings()
         self.bins = int(bins)
         self.samples = int(samples)
@@ -153,6 +182,9 @@ class HarmonicLearningLaw:
             ratio_prior_variance = np.full(self.bins, s.model_uncertainty**2)
         self.ratio_prior_variance = np.asarray(ratio_prior_variance, dtype=float)
         self.ratio_variance = self.ratio_prior_variance.copy()
+        # how far a change of the rig may move g (the cap of its moment estimate after an alarm)
+        self.change_prior_variance = (self.ratio_prior_variance.copy() if change_prior_variance is None
+                                      else np.asarray(change_prior_variance, dtype=float))
         self._last_step: np.ndarray | None = None  # u: the step taken, in the model's units
 
     def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
@@ -168,6 +200,7 @@ class HarmonicLearningLaw:
         to_virtual: Callable[[np.ndarray], np.ndarray] | None = None,
         to_flow: Callable[[np.ndarray], np.ndarray] | None = None,
         virtual_scale: float = 1.0,
+        table_virtual: np.ndarray | None = None,
     ) -> np.ndarray:
         """This period's removable error m and noise R_h (rfft bins) -> theta^, the error to remove.
 
@@ -193,8 +226,10 @@ class HarmonicLearningLaw:
             innovation = m - self.prior_mean
         if self.detect_change(innovation, self.prior + noise):
             self.changes_detected += 1
+            explained = self.prior + noise  # theta's uncertainty and the noise, before the change
             self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
-            self.ratio_variance = np.maximum(self.ratio_variance, self.ratio_prior_variance)
+            self.ratio_variance = np.maximum(self.ratio_variance, self._change_variance(
+                to_virtual(innovation), explained / virtual_scale**2, table_virtual))
         gain = self.prior / (self.prior + noise)
         estimate = self.prior_mean + gain * innovation  # posterior theta^
         self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
@@ -241,6 +276,26 @@ class HarmonicLearningLaw:
         self.ratio = old_ratio + gain * innovation
         self.ratio_variance = old_variance * residual / (power * old_variance + residual)
         return (self.ratio - old_ratio) * u
+
+    def _change_variance(self, innovation: np.ndarray, explained: np.ndarray,
+                         table: np.ndarray | None) -> np.ndarray:
+        """After an alarm: var g from the change's size, its moment estimate (empirical Bayes).
+
+        The rig moved under the table: nu = -(g_new - g^) X + r, X the whole table's virtual
+        flow (x bins), r what the model already allowed (theta's variance and the noise). So
+        E|g_new - g^|^2 = (E|nu|^2 - var r)/|X|^2: the change of the ratio is as large as the
+        innovation says, not as the model's whole prior (which near a resonance stands for a
+        30 % shift and kept the steps at half the error or less for several periods), and not
+        zero (a re-measured g^ held as certain could not be corrected by the steps that follow:
+        the per-harmonic model does not hold the map's change exactly). g^ itself is left where
+        it was; the steps after the alarm measure it (`_update_ratio`). Capped at the prior
+        (where X is small the moment says nothing). Without X: the prior.
+        """
+        if table is None:
+            return self.change_prior_variance
+        power = np.maximum(np.abs(np.asarray(table, dtype=complex)) ** 2, 1e-30)
+        moment = np.maximum(np.abs(innovation) ** 2 - explained, 0.0) / power
+        return np.minimum(moment, self.change_prior_variance)
 
     def mismatch(self, significance: float = 1e-3) -> list[tuple[int, float, float]]:
         """Harmonics where the rig's response differs from the model's, significantly and by more

@@ -102,6 +102,7 @@ def warm_start(
 ) -> IterativeLearningController:
     """new, carrying what old learned of the plant (see module doc). Returns new."""
     new.start_state = transferred_state(old, new, tables_in_flight)
+    new.carry_sensor_history(old)
     new.periods_seen = max(new.periods_seen, new.settings.skip_periods)  # not from rest: learn at once
     if _same_waveform(old, new):
         law = old.law
