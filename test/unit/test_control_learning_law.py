@@ -7,10 +7,16 @@ import numpy as np
 import pytest
 from pulsatile_pump.core.closed_loop import run_closed_loop
 from pulsatile_pump.core.control.ilc import IterativeLearningController
-from pulsatile_pump.core.control.learning_law import HarmonicLearningLaw, LawSettings, steady_state_gain
+from pulsatile_pump.core.control.learning_law import (
+    HarmonicLearningLaw,
+    LawSettings,
+    identified_uncertainty,
+    steady_state_gain,
+)
 from pulsatile_pump.core.control.scenarios import changed_rig, mismatched_plant
 from pulsatile_pump.core.identification import identify_rig
 from pulsatile_pump.core.metrics import period_error
+from pulsatile_pump.core.model import LogNonlinearity
 from pulsatile_pump.core.paths import config_file
 from pulsatile_pump.core.rig import SimulatedRig
 from pulsatile_pump.core.waveform import FourierWaveform
@@ -124,3 +130,64 @@ def test_known_sensor_lag_is_taken_out_of_the_flow_in_the_loop(model):
             assert np.mean([r.error.mean_pct for r in results[4:]]) > 1.0  # the sensor's picture lags
     assert abs(true_error["slow"] - true_error["fast"]) < 0.1, true_error
     assert true_error["slow"] < 0.15, true_error
+
+
+def test_after_a_change_the_ratio_is_as_uncertain_as_the_change_is_large():
+    """A rig whose response jumps 30 % under a table that stayed: var g after the alarm is the
+    change's moment estimate (|nu|^2 - what the model allowed)/|X|^2, about 0.3^2, not the
+    prior of what a change may do (here 4, which would keep each step at a fifth of the error)."""
+    noise, table = 1.0, 100.0
+    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=1e-3),
+                              ratio_prior_variance=np.array([1e-4]), change_prior_variance=np.array([4.0]))
+    rng = np.random.default_rng(4)
+    theta, ratio = 20.0 + 0j, 1.0
+    errors = []
+    for k in range(30):
+        if k == 15:  # the rig moves: the whole table now gives 30 % more
+            ratio = 1.3
+            theta = theta - (ratio - 1.0) * table
+        estimate = law.step(np.array([theta + complex_noise(rng, noise, 1)[0]]), np.array([noise]),
+                            table_virtual=np.array([table + 0j]))
+        if k == 15:
+            assert law.changes_detected == 1
+            assert 0.3**2 / 2 < law.ratio_variance[0] < 0.3**2 * 2, law.ratio_variance
+        step = law.step_factor() * estimate
+        law.taken(law.ratio * step, step)
+        theta = theta - ratio * step[0]
+        errors.append(abs(theta))
+    assert max(errors[18:]) < 4.0 * np.sqrt(noise), errors  # relearned in 3 periods
+
+
+def test_identified_uncertainty_is_three_standard_errors_within_the_settings_ranges():
+    parameters = {"dc_gain": 1.0, "resonance_hz": 6.0, "damping": 0.05}
+    errors = {"dc_gain": 0.01, "resonance_hz": 0.06, "damping": 0.005}
+    got = identified_uncertainty(parameters, errors)
+    assert got["model_uncertainty"] == pytest.approx(0.03)
+    assert got["resonance_uncertainty"] == pytest.approx(0.03)
+    assert got["damping_uncertainty"] == pytest.approx(np.exp(0.3))
+    tiny = identified_uncertainty(parameters, {k: 0.0 for k in errors})
+    assert tiny["model_uncertainty"] == 0.01 and tiny["damping_uncertainty"] == 1.0  # the ranges' floor
+    first_order = identified_uncertainty({"dc_gain": 1.0, "slow_pole_rad_s": 3.0}, {"dc_gain": 0.01})
+    assert first_order["resonance_uncertainty"] == 0.9  # no resonance identified: the widest
+    LawSettings(**first_order)  # within the ranges the settings accept
+
+
+def test_the_sensor_transient_at_a_period_boundary_is_not_learned_as_error():
+    """A 10 Hz flowmeter filter with 2 ms delay: the first tens of ms of the sensor's picture of
+    a period are the end of the last one. Taken as periodic, the difference of the two ends came
+    back through the sensor's inverse and period 2 was 4 times period 1 on this rig (0.37 -> 1.49 %); predicted
+    from the period before, no learned period is above twice period 1 (noise off)."""
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    wn, damping, slow = 2 * np.pi * 7.73, 0.195, 7.44
+    denominator = np.polymul([1.0, slow], [1.0, 2 * damping * wn, wn * wn])
+    plant = replace(base.plant, numerator=(1.026 * base.plant.dc_gain * denominator[-1],),
+                    denominator=tuple(float(v) for v in denominator),
+                    nonlinearity=LogNonlinearity(0.833, 0.0914, 1.0, 0.0))
+    config = replace(base.config, sensor_cutoff_hz=10.0, sensor_delay_s=0.002, dead_band_duty=0.045,
+                     noise_rms_lpm=0.03, seed=20315)
+    identified = identify_rig(SimulatedRig(plant, config), sensor=config.sensor)
+    quiet = replace(config, noise_rms_lpm=0.0)
+    controller = IterativeLearningController(identified.model, WAVEFORM, sensor=quiet.sensor)
+    results = run_closed_loop(SimulatedRig(plant, quiet), controller, 8)
+    true_mean = [period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct for r in results]
+    assert max(true_mean[2:]) <= 2.0 * true_mean[1], true_mean
