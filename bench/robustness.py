@@ -9,9 +9,13 @@ constrained optimum before and after the step, the noise floor (the sensor noise
 metric), periods to converge, worst period after the first, true and measured error.
 Shares are judged on the flow in the loop; "bounded" allows, beyond twice period 1 (twice the
 first changed period after the step), the error one period's sensor noise can add once learned
-(`learned_noise_bound`); the bare rule is reported beside it.
+(`learned_noise_bound`); the bare rule is reported beside it. The ILC takes the law's prior of
+the rig/model ratio from what the identification knows (its parameters' standard errors,
+`identified_uncertainty`); `--ratio-prior settings` runs it with the defaults a hand-written
+model gets (gain +-30 %, resonance +-30 %, damping x3).
 
     python -P bench/robustness.py [--rigs 50] [--jobs 2] [--periods 30] [--quadrants 1 4] [--only 3,7]
+                                  [--ratio-prior identified|settings]
 
 Writes bench/results/robustness.json (keys as the issue lists them).
 """
@@ -132,8 +136,8 @@ def learned_noise_bound(config: RigConfig, controller: IterativeLearningControll
     return float(np.quantile(errors, quantile))
 
 
-def run_rig(task: tuple[int, dict, int, int]) -> dict:
-    index, draw, quadrants, periods = task
+def run_rig(task: tuple[int, dict, int, int, str]) -> dict:
+    index, draw, quadrants, periods, ratio_prior = task
     limit_blas_threads(1)
     base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
     config = config_of(draw)
@@ -154,8 +158,10 @@ def run_rig(task: tuple[int, dict, int, int]) -> dict:
     opt_after = constrained_optimum(SimulatedRig(after, quiet), WAVEFORM, spacing_s=0.01, row_step=4,
                                     iterations=10).error.mean_pct
     try:
-        settings = IlcSettings(**identified_uncertainty(identified.report["parameters"],
-                                                        identified.report["std_errors"]))
+        settings = IlcSettings()  # the law's default parameter errors (a model a user wrote down)
+        if ratio_prior == "identified":  # what the identification knows: its standard errors
+            settings = IlcSettings(**identified_uncertainty(identified.report["parameters"],
+                                                            identified.report["std_errors"]))
         controller = IterativeLearningController(model, WAVEFORM, settings=settings, sensor=config.sensor)
     except PumpConfigError as exc:
         row.update({"error": str(exc)})
@@ -226,6 +232,9 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=12)
     parser.add_argument("--quadrants", type=int, nargs="+", default=[1, 4], choices=[1, 4])
     parser.add_argument("--only", default="", help="comma-separated rig indices (of the --rigs drawn)")
+    parser.add_argument("--ratio-prior", choices=["identified", "settings"], default="identified",
+                        help="the law's rig/model ratio prior: from the identification's standard errors "
+                             "(identified_uncertainty) or the settings' defaults")
     parser.add_argument("--out", default=str(ROOT / "bench" / "results" / "robustness.json"))
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -233,12 +242,13 @@ def main() -> int:
     draws = [draw_rig(rng, base) for _ in range(args.rigs)]
     chosen = {int(v) for v in args.only.split(",") if v} or set(range(args.rigs))
     out: dict = {"seed": args.seed, "periods": args.periods, "step_at_period": STEP_AT,
-                 "margin_pp": MARGIN_PP}
+                 "margin_pp": MARGIN_PP, "ratio_prior": args.ratio_prior}
     started = time.time()
     with ProcessPoolExecutor(max_workers=max(1, min(args.jobs, 2))) as pool:
         for quadrants, key in ((q, QUADRANT_KEYS[q]) for q in args.quadrants):
             rows = []
-            tasks = [(i, d, quadrants, args.periods) for i, d in enumerate(draws) if i in chosen]
+            tasks = [(i, d, quadrants, args.periods, args.ratio_prior)
+                     for i, d in enumerate(draws) if i in chosen]
             for row in pool.map(run_rig, tasks):
                 rows.append(row)
                 tag = row.get("error") or (
