@@ -7,8 +7,10 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
    learning from ringing periods as if they were steady would chase its own transients.
    With a known sensor (SensorDynamics: the flowmeter's output filter and delay) the model
    predicts the flow in the loop, the prediction is compared with the measurement through
-   the sensor's response, and what the model missed is taken back through its inverse (in
-   the metric's band): the flow before the sensor is what follows the reference.
+   the sensor as it ran (its filter and delay over the model's flow of the period before and
+   this one: the sensor is causal, its picture of a period starts with the end of the last),
+   and what the model missed is taken back through its inverse (in the metric's band): the
+   flow before the sensor is what follows the reference.
 2. Full step on the periodic table z: the least-squares step over the whole period on the
    lifted, periodic, linearised model corrected by the rig's measured response,
 

@@ -28,9 +28,23 @@ A change of the rig (a load step, a clamp, a swapped test section) shows as an i
 model does not expect: under it |nu_h|^2/(P_h + R_h) is Exp(1) per harmonic, so the detector
 tests (a) their sum over the H harmonics, chi-square with 2H degrees of freedom, and (b) their
 maximum (Bonferroni over H), each at half `false_alarm_per_period`. On detection every
-harmonic's P is raised to its moment estimate and var g back to its prior: harmonics the change
-moved are relearned at a gain near 1, the others keep averaging, and nothing of the table from
-before the change is held.
+harmonic's P is raised to its moment estimate max(|nu|^2 - R, P): harmonics the change moved
+are relearned at a gain near 1, the others keep averaging, and nothing of the table from before
+the change is held. The ratio's variance is raised the same way, to the moment estimate of the
+change's size: the rig moved under a table that stayed, nu = -(g_new - g^) X + r with X the
+whole table's virtual flow and r what the model allowed (P + R before the alarm), so
+E|g_new - g^|^2 = (|nu|^2 - var r)/|X|^2 per harmonic (empirical Bayes, as for P), capped by
+`change_prior_variance` (what a change may do: the default parameter errors, gain and resonance
++-30 %, damping x3). g^ stays where it was and the steps after the alarm measure it; its
+uncertainty is as large as the change is, not the whole prior (which near a resonance kept the
+steps at half the error or less for several periods) and not zero (a g^ re-measured from X and
+held as certain could not be corrected: the per-harmonic model does not hold a change of the
+map exactly).
+
+The prior of g: for a model a user wrote down, the settings' parameter errors (above); for an
+identified one, what the identification knows (`identified_uncertainty`: three standard errors
+of its estimates), which is 100-1000 times tighter near the resonance, so the law takes full
+steps there from the start instead of measuring g on steps a few % of the error wide.
 """
 
 from __future__ import annotations
