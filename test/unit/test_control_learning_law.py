@@ -175,8 +175,9 @@ def test_identified_uncertainty_is_three_standard_errors_within_the_settings_ran
 def test_the_sensor_transient_at_a_period_boundary_is_not_learned_as_error():
     """A 10 Hz flowmeter filter with 2 ms delay: the first tens of ms of the sensor's picture of
     a period are the end of the last one. Taken as periodic, the difference of the two ends came
-    back through the sensor's inverse and period 2 was 4 times period 1 on this rig (0.37 -> 1.49 %); predicted
-    from the period before, no learned period is above twice period 1 (noise off)."""
+    back through the sensor's inverse and period 2 was 4 times period 1 on this rig (0.37 ->
+    1.49 %); predicted from the period before, no learned period is above twice period 1 (noise
+    off)."""
     base = SimulatedRig.load(config_file("sim_rig.yaml"))
     wn, damping, slow = 2 * np.pi * 7.73, 0.195, 7.44
     denominator = np.polymul([1.0, slow], [1.0, 2 * damping * wn, wn * wn])
