@@ -103,9 +103,10 @@ def identified_uncertainty(parameters: dict[str, float], std_errors: dict[str, f
     The defaults (gain +-30 %, resonance +-30 %, damping x3) stand for a model a user wrote
     down; an identified model is known to its standard errors, and a prior 1000 times wider
     than that kept the steps near its resonance at a few % of the error for dozens of periods
-    (c = conj(g^)/(|g^|^2 + var g) with var g up to 1000) and let g^ wander there on tiny
-    steps. Each error is IDENTIFIED_STANDARD_ERRORS of the estimate's (relative; damping as a
-    factor), within the settings' ranges. A structure without a resonance keeps the prior that
+    (c = conj(g^)/(|g^|^2 + var g) with var g up to 1300 on an 11 Hz, damping 0.03 rig whose
+    identified shape was right to 0.1 %) and let g^ wander there on tiny steps. Each error is
+    IDENTIFIED_STANDARD_ERRORS of the estimate's (relative; damping as a factor), within the
+    settings' ranges. A structure without a resonance keeps the prior that
     holds any resonance (`ratio_prior_variance`).
     """
     k = IDENTIFIED_STANDARD_ERRORS
@@ -223,7 +224,9 @@ class HarmonicLearningLaw:
         band bins between the two (identity by default), virtual_scale^2 is the mean square of
         the map's slope over the reference (relative error per count). The caller takes the
         step that removes theta^ on the corrected model under the uncertainty of g
-        (`ratio`, `ratio_variance`) and reports it with `taken`.
+        (`ratio`, `ratio_variance`) and reports it with `taken`. table_virtual: the x bins of
+        the table whose error m is; on an alarm var g is the change's moment estimate through it
+        (`_change_variance`).
         """
         to_virtual = to_virtual or (lambda bins: bins)
         to_flow = to_flow or (lambda bins: bins)
@@ -302,8 +305,9 @@ class HarmonicLearningLaw:
         30 % shift and kept the steps at half the error or less for several periods), and not
         zero (a re-measured g^ held as certain could not be corrected by the steps that follow:
         the per-harmonic model does not hold the map's change exactly). g^ itself is left where
-        it was; the steps after the alarm measure it (`_update_ratio`). Capped at the prior
-        (where X is small the moment says nothing). Without X: the prior.
+        it was; the steps after the alarm measure it (`_update_ratio`). Capped at
+        change_prior_variance, what a change may do (where X is small the moment says nothing).
+        Without X: that cap.
         """
         if table is None:
             return self.change_prior_variance
