@@ -104,11 +104,12 @@ class SensorLine:
         self.sensor = sensor
         self._sos = sensor.discrete_sos(rate_hz)
         self._delay = sensor.delay_samples(rate_hz)
+        self._unit_state = None if self._sos is None else signal.sosfilt_zi(self._sos)
         self.reset(rest_lpm)
 
     def reset(self, rest_lpm: float = 0.0) -> None:
         """Settled at a constant flow (l/min)."""
-        self._state = None if self._sos is None else signal.sosfilt_zi(self._sos) * rest_lpm
+        self._state = None if self._unit_state is None else self._unit_state * rest_lpm
         self._line = np.full(self._delay, float(rest_lpm))
 
     def run(self, flow_lpm: np.ndarray) -> np.ndarray:

@@ -190,6 +190,7 @@ class IterativeLearningController:
         # of a period starts with the end of the one before (None: taken as periodic)
         self._previous_predicted: np.ndarray | None = model.nonlinearity.physical_flow(
             np.zeros(samples)) if sensor is not None else None
+        self._sensor_line = None if sensor is None else SensorLine(sensor, rate_hz)
 
     @property
     def offset_duty(self) -> float:
@@ -277,7 +278,8 @@ class IterativeLearningController:
             return flow_lpm
         if previous_lpm is None:
             return np.fft.irfft(np.fft.rfft(flow_lpm) * self._sensor_response, n=flow_lpm.size)
-        line = SensorLine(self.sensor, self.rate_hz, rest_lpm=float(previous_lpm[0]))
+        line = self._sensor_line
+        line.reset(float(previous_lpm[0]))
         line.run(previous_lpm)
         return line.run(flow_lpm)
 
