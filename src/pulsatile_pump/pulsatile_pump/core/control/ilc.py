@@ -7,8 +7,10 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
    learning from ringing periods as if they were steady would chase its own transients.
    With a known sensor (SensorDynamics: the flowmeter's output filter and delay) the model
    predicts the flow in the loop, the prediction is compared with the measurement through
-   the sensor's response, and what the model missed is taken back through its inverse (in
-   the metric's band): the flow before the sensor is what follows the reference.
+   the sensor as it ran (its filter and delay over the model's flow of the period before and
+   this one: the sensor is causal, its picture of a period starts with the end of the last),
+   and what the model missed is taken back through its inverse (in the metric's band): the
+   flow before the sensor is what follows the reference.
 2. Full step on the periodic table z: the least-squares step over the whole period on the
    lifted, periodic, linearised model corrected by the rig's measured response,
 
@@ -51,7 +53,7 @@ from scipy import linalg
 
 from ..errors import PumpConfigError, require_range
 from ..model import PumpModel
-from ..sensor import SensorDynamics
+from ..sensor import SensorDynamics, SensorLine
 from ..waveform import FourierWaveform
 from .inversion import periodic_inversion_duty
 from .learning_law import HarmonicLearningLaw, LawSettings, ratio_prior_variance
@@ -145,9 +147,12 @@ class IterativeLearningController:
         safe = np.where(gain > MIN_SENSOR_GAIN, self._sensor_response, 1.0)
         self._sensor_inverse = np.where(gain > MIN_SENSOR_GAIN, 1.0 / safe, 0.0)
         law = self.settings.law()
+        harmonics_hz = np.arange(self._row_band) / waveform.period_s
         self.law = HarmonicLearningLaw(
             self._row_band, self._rows, law,
-            ratio_prior_variance(model, np.arange(self._row_band) / waveform.period_s, law),
+            ratio_prior_variance(model, harmonics_hz, law),
+            change_prior_variance=np.maximum(ratio_prior_variance(model, harmonics_hz, law),
+                                             ratio_prior_variance(model, harmonics_hz, LawSettings())),
         )
         self.harmonic_hz = bins[self._band]
         actuator = model.actuator
@@ -181,6 +186,11 @@ class IterativeLearningController:
         self.last_update_cpu_s = 0.0
         self.last_active_bounds = 0
         self.last_noise_rms_lpm = 0.0
+        # the model's flow in the loop over the period played last (l/min): the sensor's picture
+        # of a period starts with the end of the one before (None: taken as periodic)
+        self._previous_predicted: np.ndarray | None = model.nonlinearity.physical_flow(
+            np.zeros(samples)) if sensor is not None else None
+        self._sensor_line = None if sensor is None else SensorLine(sensor, rate_hz)
 
     @property
     def offset_duty(self) -> float:
@@ -253,11 +263,32 @@ class IterativeLearningController:
         plant = np.abs(lifted.plant_response(frequency)) ** 2
         return step_counts**2 / 12.0 * slope * plant * self.removable_noise_gain
 
-    def _through_sensor(self, flow_lpm: np.ndarray) -> np.ndarray:
-        """The flow as the sensor shows it (periodic: the period's own end stands for the last's)."""
+    def _through_sensor(self, flow_lpm: np.ndarray, previous_lpm: np.ndarray | None = None) -> np.ndarray:
+        """The flow as the sensor shows it (l/min).
+
+        previous_lpm: the flow over the period before. The sensor (filter and delay) is causal,
+        so the first tens of ms of its picture of a period are the end of the last one; when
+        the table or the transient changes from one period to the next, taking the period as
+        periodic (its own end standing for the last's) puts the difference of the two ends,
+        blown up by the sensor's inverse, into what the model missed (with a 10 Hz filter and
+        a few ms of delay, period 2's step was 3-7 times period 1's error). Without it (None):
+        periodic.
+        """
         if self.sensor is None:
             return flow_lpm
-        return np.fft.irfft(np.fft.rfft(flow_lpm) * self._sensor_response, n=flow_lpm.size)
+        if previous_lpm is None:
+            return np.fft.irfft(np.fft.rfft(flow_lpm) * self._sensor_response, n=flow_lpm.size)
+        line = self._sensor_line
+        line.reset(float(previous_lpm[0]))
+        line.run(previous_lpm)
+        return line.run(flow_lpm)
+
+    def carry_sensor_history(self, old: IterativeLearningController) -> None:
+        """A rebuilt ILC on the running rig: the flow the sensor last saw is the old one's (the
+        same period length), else the periodic picture (None)."""
+        previous = old._previous_predicted
+        same = previous is not None and previous.size == self.reference_lpm.size and self.sensor is not None
+        self._previous_predicted = previous.copy() if same else None
 
     def _before_sensor(self, filtered_lpm: np.ndarray) -> np.ndarray:
         """A metric-filtered difference of measured flows taken back to the flow in the loop."""
@@ -305,7 +336,13 @@ class IterativeLearningController:
         # seen through the sensor; with a delayed update the table played is an older one than
         # z, which is why the estimate is built for z rather than taken as measured)
         predicted = lifted.flow(played_coefficients, self.start_state)
-        predicted_measured = lifted.filtered(self._through_sensor(predicted))
+        # the model's prediction is compared with the measurement through the sensor as it
+        # ran (from the period before); what it missed, err, repeats from period to period
+        # (what changes between periods is the model's: the table and its transient), so
+        # measured - S(previous, predicted) = S(err) and err comes back through the inverse
+        predicted_measured = lifted.filtered(self._through_sensor(predicted, self._previous_predicted))
+        if self.sensor is not None:
+            self._previous_predicted = predicted
         measured_filtered = lifted.filtered(measured)
         missed = self._before_sensor(measured_filtered - predicted_measured)
         expected = lifted.filtered(lifted.flow(self.coefficients)) + missed
@@ -361,7 +398,7 @@ class IterativeLearningController:
             removable, self.noise_bins(noise, relative=True),
             to_virtual=lambda bins: np.fft.rfft(rows_of(bins) / scale)[:band],
             to_flow=lambda bins: np.fft.rfft(rows_of(bins) * scale)[:band],
-            virtual_scale=virtual_scale,
+            virtual_scale=virtual_scale, table_virtual=spectrum @ self.coefficients,
         )
         weight = np.full(band, 2.0)
         weight[0] = 1.0  # Parseval over the rows' rfft
@@ -394,7 +431,10 @@ class IterativeLearningController:
         and the next transient correction would be aimed at the wrong state. Returns the table
         to publish (the same learned table, corrected for the state it will start in).
         """
-        self._played(self._committed.popleft())
+        played = self._committed.popleft()
+        if self.sensor is not None:
+            self._previous_predicted = self.lifted.flow(played, self.start_state)
+        self._played(played)
         return self.table()
 
     def _played(self, played_coefficients: np.ndarray) -> None:

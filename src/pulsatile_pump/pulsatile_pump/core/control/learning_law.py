@@ -28,9 +28,23 @@ A change of the rig (a load step, a clamp, a swapped test section) shows as an i
 model does not expect: under it |nu_h|^2/(P_h + R_h) is Exp(1) per harmonic, so the detector
 tests (a) their sum over the H harmonics, chi-square with 2H degrees of freedom, and (b) their
 maximum (Bonferroni over H), each at half `false_alarm_per_period`. On detection every
-harmonic's P is raised to its moment estimate and var g back to its prior: harmonics the change
-moved are relearned at a gain near 1, the others keep averaging, and nothing of the table from
-before the change is held.
+harmonic's P is raised to its moment estimate max(|nu|^2 - R, P): harmonics the change moved
+are relearned at a gain near 1, the others keep averaging, and nothing of the table from before
+the change is held. The ratio's variance is raised the same way, to the moment estimate of the
+change's size: the rig moved under a table that stayed, nu = -(g_new - g^) X + r with X the
+whole table's virtual flow and r what the model allowed (P + R before the alarm), so
+E|g_new - g^|^2 = (|nu|^2 - var r)/|X|^2 per harmonic (empirical Bayes, as for P), capped by
+`change_prior_variance` (what a change may do: the default parameter errors, gain and resonance
++-30 %, damping x3). g^ stays where it was and the steps after the alarm measure it; its
+uncertainty is as large as the change is, not the whole prior (which near a resonance kept the
+steps at half the error or less for several periods) and not zero (a g^ re-measured from X and
+held as certain could not be corrected: the per-harmonic model does not hold a change of the
+map exactly).
+
+The prior of g: for a model a user wrote down, the settings' parameter errors (above); for an
+identified one, what the identification knows (`identified_uncertainty`: three standard errors
+of its estimates), which is 100-1000 times tighter near the resonance, so the law takes full
+steps there from the start instead of measuring g on steps a few % of the error wide.
 """
 
 from __future__ import annotations
@@ -77,6 +91,35 @@ class LawSettings:
         require_range("ilc.resonance_uncertainty", self.resonance_uncertainty, 0.0, 0.9)
         require_range("ilc.damping_uncertainty", self.damping_uncertainty, 1.0, 10.0)
         require_range("ilc.mismatch_tolerance", self.mismatch_tolerance, 0.01, 1.0)
+
+
+IDENTIFIED_STANDARD_ERRORS = 3.0  # an identified parameter's prior error: this many standard errors
+
+
+def identified_uncertainty(parameters: dict[str, float], std_errors: dict[str, float]) -> dict[str, float]:
+    """The law's parameter errors (model_uncertainty, resonance_uncertainty, damping_uncertainty)
+    from an identification's estimates and standard errors (`identify_rig(...).report`).
+
+    The defaults (gain +-30 %, resonance +-30 %, damping x3) stand for a model a user wrote
+    down; an identified model is known to its standard errors, and a prior 1000 times wider
+    than that kept the steps near its resonance at a few % of the error for dozens of periods
+    (c = conj(g^)/(|g^|^2 + var g) with var g up to 1300 on an 11 Hz, damping 0.03 rig whose
+    identified shape was right to 0.1 %) and let g^ wander there on tiny steps. Each error is
+    IDENTIFIED_STANDARD_ERRORS of the estimate's (relative; damping as a factor), within the
+    settings' ranges. A structure without a resonance keeps the prior that
+    holds any resonance (`ratio_prior_variance`).
+    """
+    k = IDENTIFIED_STANDARD_ERRORS
+
+    def relative(name: str) -> float:
+        value, error = abs(parameters.get(name, 0.0)), std_errors.get(name, np.inf)
+        return float(k * error / value) if value > 0.0 and np.isfinite(error) else np.inf
+
+    return {
+        "model_uncertainty": float(np.clip(relative("dc_gain"), 0.01, 2.0)),
+        "resonance_uncertainty": float(np.clip(relative("resonance_hz"), 0.0, 0.9)),
+        "damping_uncertainty": float(np.clip(np.exp(relative("damping")), 1.0, 10.0)),
+    }
 
 
 UNMODELLED_RESONANCE_HZ = (3.0, 15.0)  # where a rig's resonance may be (issue 12's range)
@@ -132,7 +175,8 @@ class HarmonicLearningLaw:
     """Per-harmonic Kalman filter on the removable error and on the rig/model ratio, change detector."""
 
     def __init__(self, bins: int, samples: int, settings: LawSettings | None = None,
-                 ratio_prior_variance: np.ndarray | None = None, counts_per_relative: float = 1.0):
+                 ratio_prior_variance: np.ndarray | None = None, counts_per_relative: float = 1.0,
+                 change_prior_variance: np.ndarray | None = None):
         self.settings = s = settings or LawSettings()
         self.bins = int(bins)
         self.samples = int(samples)
@@ -153,6 +197,9 @@ class HarmonicLearningLaw:
             ratio_prior_variance = np.full(self.bins, s.model_uncertainty**2)
         self.ratio_prior_variance = np.asarray(ratio_prior_variance, dtype=float)
         self.ratio_variance = self.ratio_prior_variance.copy()
+        # how far a change of the rig may move g (the cap of its moment estimate after an alarm)
+        self.change_prior_variance = (self.ratio_prior_variance.copy() if change_prior_variance is None
+                                      else np.asarray(change_prior_variance, dtype=float))
         self._last_step: np.ndarray | None = None  # u: the step taken, in the model's units
 
     def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
@@ -168,6 +215,7 @@ class HarmonicLearningLaw:
         to_virtual: Callable[[np.ndarray], np.ndarray] | None = None,
         to_flow: Callable[[np.ndarray], np.ndarray] | None = None,
         virtual_scale: float = 1.0,
+        table_virtual: np.ndarray | None = None,
     ) -> np.ndarray:
         """This period's removable error m and noise R_h (rfft bins) -> theta^, the error to remove.
 
@@ -176,7 +224,9 @@ class HarmonicLearningLaw:
         band bins between the two (identity by default), virtual_scale^2 is the mean square of
         the map's slope over the reference (relative error per count). The caller takes the
         step that removes theta^ on the corrected model under the uncertainty of g
-        (`ratio`, `ratio_variance`) and reports it with `taken`.
+        (`ratio`, `ratio_variance`) and reports it with `taken`. table_virtual: the x bins of
+        the table whose error m is; on an alarm var g is the change's moment estimate through it
+        (`_change_variance`).
         """
         to_virtual = to_virtual or (lambda bins: bins)
         to_flow = to_flow or (lambda bins: bins)
@@ -193,8 +243,10 @@ class HarmonicLearningLaw:
             innovation = m - self.prior_mean
         if self.detect_change(innovation, self.prior + noise):
             self.changes_detected += 1
+            explained = self.prior + noise  # theta's uncertainty and the noise, before the change
             self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
-            self.ratio_variance = np.maximum(self.ratio_variance, self.ratio_prior_variance)
+            self.ratio_variance = np.maximum(self.ratio_variance, self._change_variance(
+                to_virtual(innovation), explained / virtual_scale**2, table_virtual))
         gain = self.prior / (self.prior + noise)
         estimate = self.prior_mean + gain * innovation  # posterior theta^
         self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
@@ -241,6 +293,27 @@ class HarmonicLearningLaw:
         self.ratio = old_ratio + gain * innovation
         self.ratio_variance = old_variance * residual / (power * old_variance + residual)
         return (self.ratio - old_ratio) * u
+
+    def _change_variance(self, innovation: np.ndarray, explained: np.ndarray,
+                         table: np.ndarray | None) -> np.ndarray:
+        """After an alarm: var g from the change's size, its moment estimate (empirical Bayes).
+
+        The rig moved under the table: nu = -(g_new - g^) X + r, X the whole table's virtual
+        flow (x bins), r what the model already allowed (theta's variance and the noise). So
+        E|g_new - g^|^2 = (E|nu|^2 - var r)/|X|^2: the change of the ratio is as large as the
+        innovation says, not as the model's whole prior (which near a resonance stands for a
+        30 % shift and kept the steps at half the error or less for several periods), and not
+        zero (a re-measured g^ held as certain could not be corrected by the steps that follow:
+        the per-harmonic model does not hold the map's change exactly). g^ itself is left where
+        it was; the steps after the alarm measure it (`_update_ratio`). Capped at
+        change_prior_variance, what a change may do (where X is small the moment says nothing).
+        Without X: that cap.
+        """
+        if table is None:
+            return self.change_prior_variance
+        power = np.maximum(np.abs(np.asarray(table, dtype=complex)) ** 2, 1e-30)
+        moment = np.maximum(np.abs(innovation) ** 2 - explained, 0.0) / power
+        return np.minimum(moment, self.change_prior_variance)
 
     def mismatch(self, significance: float = 1e-3) -> list[tuple[int, float, float]]:
         """Harmonics where the rig's response differs from the model's, significantly and by more
