@@ -22,15 +22,15 @@ import yaml
 from ..core.control.ilc import IterativeLearningController
 from ..core.control.model_keeper import ModelKeepingController
 from ..core.control.model_refinement import RefinementSettings
+from ..core.control.refinement_worker import IlcBuilder, ProcessRunner
 from ..core.yaml_io import unflatten
 from .common import ParamSpec
 
 SPECS = [
-    ParamSpec("model_refinement.enabled", False,
+    ParamSpec("model_refinement.enabled", True,
               "refine the model from the ILC's rig/model ratios and the mean flow while running, and "
-              "adopt it when the likelihood-ratio test says the rig differs (docs/control.md; off by "
-              "default: an adoption rebuilds the ILC in the update, 0.3-2 s here, longer than a "
-              "realtime rig waits)"),
+              "adopt it when the likelihood-ratio test says the rig differs (docs/control.md); the test "
+              "and the rebuild run in a worker process, the learning goes on meanwhile"),
     ParamSpec("model_refinement.significance", 1e-3,
               "false-adoption chance of the refinement's test per period", 1e-12, 0.5),
     ParamSpec("warm_start", True,
@@ -41,35 +41,50 @@ PARAMETERS = {spec.name for spec in SPECS}
 
 
 class SupervisorModelKeeper:
-    """Wraps the supervisor's ILC (core ModelKeepingController) and reports its refinements."""
+    """Wraps the supervisor's ILC (core ModelKeepingController) and reports its refinements.
+
+    The model's test and the rebuild on a refined model run in one worker process
+    (core.control.refinement_worker.ProcessRunner), started with the first ILC that refines.
+    When the swap comes (core model_keeper's rule) follows ilc.update_delay_periods: 0 (the
+    rig waits for each update: lockstep) the update after the test's period, waiting for the
+    worker, so a run is the same whatever the machine's speed and equals the core's closed
+    loop; otherwise the first update after the worker is done, so no update waits for it.
+    """
 
     def __init__(self) -> None:
         self.published = 0  # refinements published on `model`
+        self.runner: ProcessRunner | None = None
 
     def controller(self, fresh: Any, previous: Any, values: dict[str, Any]) -> Any:
         """The controller to use: fresh, warm-started from previous when both are ILCs."""
         if not isinstance(fresh, IterativeLearningController):
             return fresh
         if values["warm_start"] and isinstance(previous, ModelKeepingController):
+            previous.build = IlcBuilder.like(fresh)  # refined models get the new settings and sensor
             self.configure(previous, values)
             # rebuilt right after a period's update: the rig plays the tables already sent first
             previous.retarget(fresh, tables_in_flight=int(values.get("ilc.update_delay_periods", 0)))
             return previous
-
-        def build(model, waveform, like=fresh):
-            return IterativeLearningController(model, waveform, like.rate_hz, like.settings, like.sensor)
-
-        keeper = ModelKeepingController(fresh, build)
+        keeper = ModelKeepingController(fresh, IlcBuilder.like(fresh))
         self.configure(keeper, values)
         return keeper
 
-    @staticmethod
-    def configure(controller: Any, values: dict[str, Any]) -> None:
+    def configure(self, controller: Any, values: dict[str, Any]) -> None:
         """model_refinement.* onto the controller (no rebuild: they only gate the test)."""
         if isinstance(controller, ModelKeepingController):
             significance = float(values["model_refinement.significance"])
             controller.settings = RefinementSettings(significance=significance)
             controller.refining = bool(values["model_refinement.enabled"])
+            controller.waits = int(values["ilc.update_delay_periods"]) == 0
+            if controller.refining and self.runner is None:
+                self.runner = ProcessRunner()
+            if self.runner is not None:
+                controller.runner = self.runner
+
+    def close(self) -> None:
+        """Stop the worker process (the node's close())."""
+        if self.runner is not None:
+            self.runner.close()
 
     def new_refinement(self, controller: Any, period_index: int, start_time_s: float) -> str | None:
         """The `model` text of a refinement adopted since the last call, else None."""

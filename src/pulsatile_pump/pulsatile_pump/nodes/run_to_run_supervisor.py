@@ -524,6 +524,11 @@ class RunToRunSupervisor(Node):
         )
 
 
+    def close(self) -> None:
+        """On the way out (run_node): stop the model keeper's worker process."""
+        self.model_keeper.close()
+
+
 def main(args: list[str] | None = None) -> int:
     return run_node(RunToRunSupervisor, args)
 

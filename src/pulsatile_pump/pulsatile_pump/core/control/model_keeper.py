@@ -2,9 +2,20 @@
 
 `ModelKeepingController` wraps an IterativeLearningController. After every learned period it
 tests the model against the law's rig/model ratios (model_refinement.refine_model: a stated
-model, a likelihood-ratio test); when the rig differs significantly it rebuilds the ILC on the
-refined model and moves everything learned over (`warm_start`), so the learning continues on
-the model of the rig as it is now and `history` says what changed at which period.
+model, a likelihood-ratio test); when the rig differs significantly the ILC is rebuilt on the
+refined model and everything learned is moved over (`warm_start`), so the learning continues
+on the model of the rig as it is now and `history` says what changed at which period.
+
+The test and the rebuild run off the update (refinement_worker.py: a job, one at a time) and
+the old controller learns on meanwhile. The swap rule: a job submitted after period k's update
+is taken in at the update of a later period j, after the old controller has learned j; the
+rebuilt controller is warm-started from the old one *as it is then* (its plant state, table
+and law after period j, the ratios learned in between re-referenced to the new model with the
+rest), so nothing learned while the build ran is lost; its first table goes out as period j's
+update. Which j: `waits` True (a rig that waits for the update: lockstep, the core's closed
+loop) j = k + 1, the update waiting for the job if it is not done: deterministic, the same
+periods whatever the machine's speed; `waits` False (a rig that does not wait) the first
+update after the job is done: no update ever waits. While a job runs no other is submitted.
 
 `retarget(fresh)` is a run-time change of heart rate, waveform or model: the fresh controller
 (built from rest, knowing nothing) gets
@@ -25,19 +36,12 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy import signal
 
-from ..errors import PumpConfigError
 from ..model import PumpModel
 from ..waveform import FourierWaveform
 from .ilc import IterativeLearningController
-from .model_refinement import (
-    Refinement,
-    RefinementSettings,
-    mean_gain_factor,
-    refine_model,
-    rereferenced_ratio,
-)
+from .model_refinement import Refinement, RefinementSettings, rereferenced_ratio
+from .refinement_worker import InlineRunner, RefinementJob
 
 RATIO_VARIANCE_FLOOR = 1e-4  # (1 % rms): the model's structure is never known better than this
 
@@ -59,17 +63,14 @@ def _same_plant(a: PumpModel, b: PumpModel) -> bool:
     return a.numerator == b.numerator and a.denominator == b.denominator
 
 
-def periodic_state(model: PumpModel, rate_hz: float, duty: np.ndarray) -> np.ndarray:
-    """P's state at each boundary of `duty` played periodically (the realisation LiftedWiener uses:
-    tf2ss, ZOH), the dead band taken out as the ILC does."""
-    a, b, c, d = signal.tf2ss(model.numerator, model.denominator)
-    ad, bd, *_ = signal.cont2discrete((a, b, c, d), 1.0 / rate_hz, method="zoh")
-    counts = model.counts_from_duty(model.effective_duty(model.actuator.quantise(duty)))
-    state = np.zeros(ad.shape[0])
-    for value in counts:
-        state = ad @ state + bd[:, 0] * value
-    transition = np.linalg.matrix_power(ad, counts.size)
-    return np.linalg.solve(np.eye(ad.shape[0]) - transition, state)
+def periodic_state(controller: IterativeLearningController, duty: np.ndarray) -> np.ndarray:
+    """The plant's state at each boundary of `duty` played periodically, in the controller's
+    coordinates (its lifted model: one period's transition and input matrices), the PWM's
+    rounding and the dead band taken as the ILC takes them."""
+    lifted = controller.lifted
+    eye = np.eye(lifted.period_transition.shape[0])
+    played = controller.model.actuator.quantise(duty)
+    return np.linalg.solve(eye - lifted.period_transition, lifted.next_state(np.zeros(eye.shape[0]), played))
 
 
 def transferred_state(old: IterativeLearningController, new: IterativeLearningController,
@@ -87,7 +88,7 @@ def transferred_state(old: IterativeLearningController, new: IterativeLearningCo
     tables = list(old._committed)
     if not _same_plant(old.model, new.model):
         latest = tables[max(tables_in_flight - 1, 0)] if tables else old.coefficients
-        return periodic_state(new.model, new.rate_hz, old._duty_of(latest))
+        return periodic_state(new, old._duty_of(latest))
     state = old.start_state
     for coefficients in tables[:tables_in_flight]:
         state = old.lifted.next_state(state, old.model.actuator.quantise(old._duty_of(coefficients)))
@@ -129,19 +130,29 @@ def warm_start(
 
 
 class ModelKeepingController:
-    """An ILC whose model is refined from its own data and kept across run-time changes."""
+    """An ILC whose model is refined from its own data and kept across run-time changes.
+
+    runner: where the test and the rebuild run (refinement_worker: InlineRunner by default,
+    ProcessRunner in the supervisor); waits: when a result is taken in (module doc).
+    """
 
     name = "ilc"
 
     def __init__(self, controller: IterativeLearningController, build: Builder,
-                 settings: RefinementSettings | None = None, refining: bool = True):
+                 settings: RefinementSettings | None = None, refining: bool = True,
+                 runner: Any = None, waits: bool = True):
         self.inner = controller
         self.refining = refining  # test and adopt refined models after each update
         self.build = build
         self.settings = settings or RefinementSettings()
+        self.runner = runner or InlineRunner()
+        self.waits = waits
         self.last_refinement: Refinement | None = None
+        self.last_error = ""
         self.history: list[dict[str, Any]] = []  # adoptions: period, what changed
         self.periods = 0
+        self.tests = 0  # results taken in
+        self._job: tuple[Any, IterativeLearningController, int] | None = None  # future, tested, period
 
     # -- the PeriodicController protocol, passed through ----------------------------------
 
@@ -158,39 +169,75 @@ class ModelKeepingController:
         return self.inner.period_not_learned()
 
     def update(self, measured_lpm: np.ndarray) -> np.ndarray:
-        """The ILC's update, then the model test; a significant refinement is adopted at once."""
+        """The ILC's update; then the last test's result taken in (a swap when it adopted) and
+        the next test submitted (module doc)."""
         self.inner.update(measured_lpm)
         self.last_measured_lpm = np.asarray(measured_lpm, dtype=float)
         self.periods += 1
-        if self.refining and self.inner.periods_learned > 0:
-            self.refine()
+        if not self.refining:
+            self._job = None
+        else:
+            self._take_result()
+            if self._job is None and self.inner.periods_learned > 0:
+                self._submit()
         return self.inner.table()
 
     # -- the model kept current -----------------------------------------------------------
 
     def refine(self) -> Refinement:
-        """Test the model against the law's ratios; adopt the refined model when significant."""
+        """Test the model now and take the result in at once (an adoption swaps here)."""
+        waits, self.waits = self.waits, True
+        try:
+            self._submit()
+            self._take_result()
+        finally:
+            self.waits = waits
+        return self.last_refinement
+
+    def job(self) -> RefinementJob:
+        """The test of the model on what the law has learned so far (copied: the old controller
+        learns on while it runs)."""
         inner = self.inner
         law = inner.law
-        seen = _harmonics_hz(inner) <= inner.settings.metric_cutoff_hz  # what the learning excites
-        x = inner.lifted.virtual_flow(inner.coefficients)  # the learned table, periodic, on the model
+        harmonics = _harmonics_hz(inner)
+        seen = harmonics <= inner.settings.metric_cutoff_hz  # what the learning excites
+        return RefinementJob(
+            inner.model, inner.waveform, harmonics[seen], law.ratio[seen].copy(),
+            law.ratio_variance[seen].copy(),
+            inner.lifted.virtual_flow(inner.coefficients),  # the learned table, periodic, on the model
+            float(np.mean(self.last_measured_lpm)), self.settings, self.build)
+
+    def pending(self) -> bool:
+        """A test (and maybe a build) is running."""
+        return self._job is not None
+
+    def _submit(self) -> None:
+        runner = self.runner
+        if self.waits and not runner.ready():
+            runner = InlineRunner()  # the worker is still starting: the same numbers here, now
+        self._job = (runner.submit(self.job()), self.inner, self.periods - 1)
+
+    def _take_result(self) -> None:
+        if self._job is None:
+            return
+        future, tested, period = self._job
+        if not (self.waits or future.done()):
+            return
+        self._job = None
         try:
-            gain = mean_gain_factor(inner.model, x, float(np.mean(self.last_measured_lpm)))
-        except PumpConfigError:
-            gain = None
-        refinement = refine_model(inner.model, _harmonics_hz(inner)[seen], law.ratio[seen],
-                                  law.ratio_variance[seen], self.settings, gain_factor=gain)
+            refinement, fresh = future.result()
+        except Exception as exc:  # a worker that died: the learning goes on, the model is kept
+            self.last_error = f"model refinement failed: {exc!r}"
+            return
+        if tested is not self.inner:  # a run-time change replaced the controller meanwhile
+            return
+        self.tests += 1
         self.last_refinement = refinement
-        if refinement.adopted:
-            name = inner.model.name if inner.model.name.endswith("refined") else f"{inner.model.name} refined"
-            refined = PumpModel(refinement.model.numerator, refinement.model.denominator,
-                                refinement.model.nonlinearity, refinement.model.actuator,
-                                refinement.model.input_full_scale_counts, name)
-            fresh = self.build(refined, inner.waveform)
-            self.inner = warm_start(inner, fresh, refinement, int(inner.settings.update_delay_periods))
-            self.history.append({"period": self.periods - 1, "changes": refinement.changes(),
-                                 **refinement.as_dict()})
-        return refinement
+        if fresh is not None:
+            delay = int(self.inner.settings.update_delay_periods)
+            self.inner = warm_start(self.inner, fresh, refinement, delay)
+            self.history.append({"period": self.periods - 1, "tested_after_period": period,
+                                 "changes": refinement.changes(), **refinement.as_dict()})
 
     def retarget(self, fresh: IterativeLearningController, tables_in_flight: int = 1) -> None:
         """A run-time change (heart rate, waveform, model): fresh, warm-started from this one."""
@@ -202,8 +249,11 @@ class ModelKeepingController:
     def state(self) -> dict[str, Any]:
         state = dict(self.inner.state())
         state["model_refinements"] = len(self.history)
+        state["model_refinement_running"] = int(self.pending())
         if self.last_refinement is not None:
             state["model_refinement"] = self.last_refinement.changes()
+        if self.last_error:
+            state["model_refinement_error"] = self.last_error
         return state
 
 

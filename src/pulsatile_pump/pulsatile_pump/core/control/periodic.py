@@ -9,6 +9,7 @@ flow over the period, and the paper's metric filter L acts on the flow.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
@@ -30,27 +31,31 @@ def apply_periodic(columns: np.ndarray, rate_hz: float, response: FrequencyRespo
     return np.fft.irfft(np.fft.rfft(columns, axis=0) * gain, n=n, axis=0)
 
 
+@dataclass(frozen=True, eq=False)
+class DigitalResponse:
+    """H(f) of a digital filter b/a at rate_hz (|H|^2 when `power`): a plain object, not a
+    closure, so a controller holding it can be pickled (built in another process)."""
+
+    b: np.ndarray
+    a: np.ndarray
+    rate_hz: float
+    power: bool = False
+
+    def __call__(self, frequency_hz: np.ndarray) -> np.ndarray:
+        _, h = signal.freqz(self.b, self.a, worN=np.asarray(frequency_hz, dtype=float), fs=self.rate_hz)
+        return np.abs(h) ** 2 if self.power else h
+
+
 def metric_filter_response(rate_hz: float, cutoff_hz: float = 10.0, order: int = 5) -> FrequencyResponse:
     """|H|^2 of the paper's zero-phase Butterworth (what metrics.period_error applies)."""
     b, a = signal.butter(order, cutoff_hz, fs=rate_hz)
-
-    def response(frequency_hz: np.ndarray) -> np.ndarray:
-        _, h = signal.freqz(b, a, worN=np.asarray(frequency_hz, dtype=float), fs=rate_hz)
-        return np.abs(h) ** 2
-
-    return response
+    return DigitalResponse(b, a, rate_hz, power=True)
 
 
 def zoh_plant_response(model: PumpModel, rate_hz: float) -> FrequencyResponse:
     """P as the rig plays it: zero-order hold at rate_hz, discretised exactly (counts/count)."""
     b, a, _ = signal.cont2discrete((model.numerator, model.denominator), 1.0 / rate_hz, method="zoh")
-    b = np.atleast_1d(np.squeeze(b))
-
-    def response(frequency_hz: np.ndarray) -> np.ndarray:
-        _, h = signal.freqz(b, a, worN=np.asarray(frequency_hz, dtype=float), fs=rate_hz)
-        return h
-
-    return response
+    return DigitalResponse(np.atleast_1d(np.squeeze(b)), np.asarray(a), rate_hz)
 
 
 def cubic_bspline_basis(samples: int, coefficients: int) -> np.ndarray:
