@@ -5,11 +5,15 @@ after each update; the science is core.control.model_keeper / model_refinement.
 
 `model` has two publishers, on purpose and without a fight: the trajectory generator publishes
 the *configured* model (its parameters: the file identify wrote, a user's change) whenever they
-change, and the supervisor publishes the model it *refined* from the running rig, with what
-changed, at which period and rig time (`refinement.*` keys beside `model.*`; readers of the
-model ignore them). A supervisor adopts a model from the topic only when it differs from its
-own parameters, so its own messages are no-ops to it, and a new configured model from the
-generator is taken as a run-time change (warm start, below). Both are latched; the newest of
+change, and the supervisor publishes the model it *refined* from the running rig (or
+re-identified on request), with what changed, at which period and rig time (`refinement.*`
+keys beside `model.*`; readers of the model ignore them). Each node follows the other
+(`follow_model`): it sets its `model.*` parameters to a message's only when they differ, so its
+own messages and the echo of what it sent are no-ops. The supervisor takes a new configured
+model as a run-time change (warm start, below); the generator takes a refined one and
+recomputes its feed-forward, so the feed-forward path runs on the model of the rig as it is
+now. The generator listens without history (volatile): a refined model published before it
+started does not override the model it was started with. Both publish latched; the newest of
 each is in every bag.
 """
 
@@ -18,12 +22,14 @@ from __future__ import annotations
 from typing import Any
 
 import yaml
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from ..core.control.ilc import IterativeLearningController
 from ..core.control.model_keeper import ModelKeepingController
 from ..core.control.model_refinement import RefinementSettings
 from ..core.control.refinement_worker import IlcBuilder, ProcessRunner
-from ..core.yaml_io import unflatten
+from ..core.yaml_io import flatten, unflatten
 from .common import ParamSpec
 
 SPECS = [
@@ -98,3 +104,18 @@ class SupervisorModelKeeper:
                        "refinement.rig_time_s": float(start_time_s),
                        "refinement.changes": str(entry["changes"]), "refinement.count": len(history)})
         return yaml.safe_dump({"/**": {"ros__parameters": unflatten(params)}}, sort_keys=False)
+
+
+def follow_model(node: Node, values: dict[str, Any], text: str) -> str:
+    """Set node's model.* parameters to those of a `model` message that differ from `values`,
+    atomically (one rebuild for the whole model, not one per parameter); '' or why not."""
+    try:
+        data = yaml.safe_load(text)
+        params = flatten(next(iter(data.values()))["ros__parameters"])
+    except (yaml.YAMLError, AttributeError, KeyError, StopIteration, TypeError) as exc:
+        return f"model topic unreadable: {exc}"
+    changes = {k: v for k, v in params.items() if k.startswith("model.") and k in values and values[k] != v}
+    if not changes:
+        return ""
+    result = node.set_parameters_atomically([Parameter(k, value=v) for k, v in changes.items()])
+    return "" if result.successful else f"model from topic refused: {result.reason}"

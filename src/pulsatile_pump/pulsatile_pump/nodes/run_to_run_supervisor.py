@@ -27,7 +27,6 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-import yaml
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray, String
 
@@ -36,12 +35,11 @@ from ..core.metrics import PERIOD_METRIC_FIELDS, period_error
 from ..core.period_check import PeriodCheckConfig, check_period, fill_missing
 from ..core.period_cut import PeriodLengths, cut_period, transient_periods
 from ..core.threads import limit_blas_threads
-from ..core.yaml_io import flatten
 from .common import ParameterGuard, ParamSpec, run_node
 from .diagnostics import DiagnosticsPublisher, Health
 from .model_keeping import PARAMETERS as KEEPER_PARAMETERS
 from .model_keeping import SPECS as KEEPER_SPECS
-from .model_keeping import SupervisorModelKeeper
+from .model_keeping import SupervisorModelKeeper, follow_model
 from .reidentify import SPECS as REIDENTIFY_SPECS
 from .run_config import control_specs, make_controller, model_specs, waveform_specs
 
@@ -212,24 +210,8 @@ class RunToRunSupervisor(Node):
         self._publish_opening(self.periods_done - 1, announce)
 
     def _on_model(self, msg: String) -> None:
-        if not self.params["follow_model_topic"]:
-            return
-        try:
-            data = yaml.safe_load(msg.data)
-            params = flatten(next(iter(data.values()))["ros__parameters"])
-        except (yaml.YAMLError, AttributeError, KeyError, StopIteration, TypeError) as exc:
-            self.last_error = f"model topic unreadable: {exc}"
-            return
-        changes = {
-            k: v for k, v in params.items() if k in self.params.specs and self.params.values.get(k) != v
-        }
-        if changes:
-            from rclpy.parameter import Parameter
-
-            # atomically: one rebuild for the whole model, not one per parameter
-            result = self.set_parameters_atomically([Parameter(k, value=v) for k, v in changes.items()])
-            if not result.successful:
-                self.last_error = f"model from topic refused: {result.reason}"
+        if self.params["follow_model_topic"]:
+            self.last_error = follow_model(self, self.params.values, msg.data) or self.last_error
 
     # -- updates --------------------------------------------------------------------------------
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any
@@ -135,15 +136,26 @@ def _warm_up() -> bool:
 
 
 class ProcessRunner:
-    """Runs jobs one at a time in a spawned worker process (see module doc)."""
+    """Runs jobs one at a time in a spawned worker process (see module doc). A worker that died
+    (killed, out of memory) fails its job and is started again for the next one."""
 
     def __init__(self) -> None:
+        self._start()
+
+    def _start(self) -> None:
         self._pool = ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn"),
                                          initializer=_worker_start, initargs=(os.getpid(),))
         self._warm = self._pool.submit(_warm_up)
 
     def submit(self, job: RefinementJob) -> Future:
-        return self._pool.submit(_run, job)
+        try:
+            return self._pool.submit(_run, job)
+        except BrokenProcessPool as exc:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._start()
+            failed: Future = Future()
+            failed.set_exception(exc)
+            return failed
 
     def ready(self) -> bool:
         """The worker has started and imported the core (a job now runs at once)."""
