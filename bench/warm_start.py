@@ -1,14 +1,18 @@
 """Heart-rate changes at run time: warm start against a rebuild from scratch (issue 12).
 
-The fistula waveform at 75, then 90, then 120 beats/min on one running default rig (the
-identified model, its known sensor), `--periods` periods each, through the core's closed loop
-as the lockstep graph plays it. "cold" is what a parameter change did before: a fresh ILC that
-takes the pump to be at rest and knows nothing of it; "warm" is `ModelKeepingController.retarget`
-(plant state carried over, the ratio prior from the model's known uncertainty). Per rate: the
-constrained optimum (one quadrant, on the model), the first period within 15 % of it (flow in
-the loop, before the sensor), and the error of each period, true and measured.
+The fistula waveform at 75, then 90, then 120 beats/min on one running default rig, `--periods`
+periods each, through the core's closed loop as the lockstep graph plays it. The model is what
+a user has: `identify_rig` on the default rig with the shipped programme and the known sensor
+(`--model paper`: config/model.yaml, the paper's, which here is the rig's true plant). "cold"
+is what a parameter change did before: a fresh ILC that takes the pump to be at rest and knows
+nothing of it; "warm" is `ModelKeepingController.retarget` (plant state carried over, the ratio
+prior from the model's known uncertainty). Per rate: the constrained optimum (one quadrant) on
+the model (what the supervisor reports, the goal's yardstick) and on the true plant, the least
+error the ILC's own table (cubic B-splines every ilc.knot_spacing_s) can give on the true plant,
+the first period within 15 % of the model's optimum (flow in the loop, before the sensor), and
+the error of each period, true and measured.
 
-    nice -n 10 python -P bench/warm_start.py [--periods 12]
+    nice -n 10 python -P bench/warm_start.py [--periods 12] [--model identified|paper]
 
 Writes bench/results/warm_start.json.
 """
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +32,9 @@ sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
 
 from pulsatile_pump.core.control.model_keeper import ModelKeepingController, run_rate_changes  # noqa: E402
 from pulsatile_pump.core.control.modes import make_controller  # noqa: E402
-from pulsatile_pump.core.control.optimum import model_optimum  # noqa: E402
+from pulsatile_pump.core.control.optimum import constrained_optimum, model_optimum  # noqa: E402
+from pulsatile_pump.core.identification import identify_rig  # noqa: E402
+from pulsatile_pump.core.identification.config import IdentificationConfig  # noqa: E402
 from pulsatile_pump.core.metrics import period_error  # noqa: E402
 from pulsatile_pump.core.model import PumpModel  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
@@ -42,12 +49,18 @@ WITHIN = 1.15  # "within 15 % of the constrained optimum"
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=int, default=12)
+    parser.add_argument("--model", choices=("identified", "paper"), default="identified")
     args = parser.parse_args()
     limit_blas_threads(1)
-    model = PumpModel.load(config_file("model.yaml"))
+    if args.model == "paper":
+        model = PumpModel.load(config_file("model.yaml"))
+    else:
+        rig = SimulatedRig.load(config_file("sim_rig.yaml"))
+        model = identify_rig(rig, IdentificationConfig.load(), sensor=rig.config.sensor).model
     base = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
     waveforms = [base.scaled(period_s=60.0 / bpm) for bpm in RATES_BPM]
     optimum = [model_optimum(model, w).as_dict()["optimum_1q_mean_pct"] for w in waveforms]
+    limits = [_limits(w) for w in waveforms]
     rows = []
     for warm in (False, True):
         rig = SimulatedRig.load(config_file("sim_rig.yaml"))
@@ -64,17 +77,36 @@ def main() -> int:
             measured = [r.error.mean_pct for r in results]
             first = next((k for k, e in enumerate(true) if e <= WITHIN * best), None)
             rows.append({"start": "warm" if warm else "cold", "bpm": bpm, "optimum_1q_mean_pct": best,
+                         **limits[RATES_BPM.index(bpm)],
                          "first_period_within": first, "true_mean_pct": true, "measured_mean_pct": measured})
-    print(f"{'start':>5} {'bpm':>4} {'optimum %':>9} {'within by':>9}  true / measured mean % per period")
+    print(f"{'start':>5} {'bpm':>4} {'optimum %':>9} {'true pl.':>8} {'basis':>6} {'within by':>9}  "
+          "true / measured mean % per period")
     for row in rows:
         series = " ".join(f"{t:.2f}/{m:.2f}" for t, m in zip(row["true_mean_pct"], row["measured_mean_pct"],
                                                               strict=True))
         within = "-" if row["first_period_within"] is None else str(row["first_period_within"])
-        print(f"{row['start']:>5} {row['bpm']:4.0f} {row['optimum_1q_mean_pct']:9.3f} {within:>9}  {series}")
+        print(f"{row['start']:>5} {row['bpm']:4.0f} {row['optimum_1q_mean_pct']:9.3f} "
+              f"{row['true_plant_optimum_1q_mean_pct']:8.3f} {row['ilc_basis_limit_mean_pct']:6.3f} "
+              f"{within:>9}  {series}")
     out = ROOT / "bench" / "results" / "warm_start.json"
-    out.write_text(json.dumps({"periods": args.periods, "within_factor": WITHIN, "rows": rows}, indent=1))
+    result = {"periods": args.periods, "model": args.model, "model_parameters": model.to_parameters("model."),
+              "within_factor": WITHIN, "rows": rows}
+    out.write_text(json.dumps(result, indent=1))
     print(f"wrote {out}")
     return 0
+
+
+def _limits(waveform: FourierWaveform) -> dict[str, float]:
+    """On the rig's true plant (noise off): the constrained optimum (4 ms grid, the benchmark's
+    yardstick), and the least error within the ILC's table basis (its lifted model's own
+    optimisation, run to convergence), flow in the loop."""
+    rig = SimulatedRig.load(config_file("sim_rig.yaml"))
+    quiet = SimulatedRig(rig.plant, replace(rig.config, noise_rms_lpm=0.0))
+    controller = make_controller("ilc", rig.plant, waveform, 1000.0, sensor=rig.config.sensor)
+    reference = _reference(waveform)
+    best = controller.lifted.flow(controller.lifted.optimise(reference, controller.coefficients, 60, 1e-8))
+    return {"true_plant_optimum_1q_mean_pct": constrained_optimum(quiet, waveform).error.mean_pct,
+            "ilc_basis_limit_mean_pct": period_error(best, reference, 1000.0).mean_pct}
 
 
 def _reference(waveform: FourierWaveform) -> np.ndarray:

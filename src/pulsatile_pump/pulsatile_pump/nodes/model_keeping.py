@@ -44,6 +44,7 @@ SPECS = [
               "(its state, the learning law, the table when the waveform is the same)"),
 ]
 PARAMETERS = {spec.name for spec in SPECS}
+WORKER_NICENESS = 10  # the update's p99 with a build beside it as without (bench/refinement_timing.py)
 
 
 class SupervisorModelKeeper:
@@ -54,7 +55,8 @@ class SupervisorModelKeeper:
     When the swap comes (core model_keeper's rule) follows ilc.update_delay_periods: 0 (the
     rig waits for each update: lockstep) the update after the test's period, waiting for the
     worker, so a run is the same whatever the machine's speed and equals the core's closed
-    loop; otherwise the first update after the worker is done, so no update waits for it.
+    loop; otherwise the first update after the worker is done, so no update waits for it, and
+    the worker runs niced (WORKER_NICENESS) so it does not slow the update on a loaded machine.
     """
 
     def __init__(self) -> None:
@@ -82,8 +84,8 @@ class SupervisorModelKeeper:
             controller.settings = RefinementSettings(significance=significance)
             controller.refining = bool(values["model_refinement.enabled"])
             controller.waits = int(values["ilc.update_delay_periods"]) == 0
-            if controller.refining and self.runner is None:
-                self.runner = ProcessRunner()
+            if controller.refining and self.runner is None:  # niced where no update waits for it
+                self.runner = ProcessRunner(niceness=0 if controller.waits else WORKER_NICENESS)
             if self.runner is not None:
                 controller.runner = self.runner
 

@@ -77,15 +77,20 @@ class GraphIdentification:
         self.last_sample_s = -np.inf  # rig time of the programme's last sample: older flow is its own
 
     def run(self, model: PumpModel, sensor: SensorDynamics, rate_hz: float, programme_file: str = "",
-            ) -> tuple[Any, str]:
-        """(IdentificationResult, its summary); raises IdentificationError with the reason."""
+            duration_s: float = 0.0) -> tuple[Any, str]:
+        """(IdentificationResult, its summary); raises IdentificationError with the reason.
+
+        duration_s: the programme scaled to last that long (core.identification.programme.
+        scaled_to_duration; 0 as configured); a bad one raises PumpConfigError before anything
+        is played."""
         # imported here: the identification stack (and cli.identify's figures) is not needed
         # to start the supervisor, only to answer this service
         from ..cli.identify import held_values_at, lined_up_at_marks, time_ordered_lpm, trim_to_programme
         from ..core.identification import IdentificationConfig, fit_from_data, programme_table
         from ..core.identification.errors import IdentificationError
+        from ..core.identification.programme import scaled_to_duration
 
-        config = IdentificationConfig.load(programme_file or None)
+        config = scaled_to_duration(IdentificationConfig.load(programme_file or None), duration_s)
         programme, _segments = programme_table(config, rate_hz)
         # the pump is running the duty table: it stands still first, so the programme starts
         # from rest as `identify` plays it on an idle pump (its lead-in settles from there)
@@ -195,16 +200,12 @@ def serve(supervisor: Any, request: Any, response: Any) -> Any:
     from ..core.yaml_io import unflatten
     from .run_config import model_from_values, sensor_from_values
 
-    if float(getattr(request, "duration_s", 0.0)) != 0.0:
-        response.success = False
-        response.message = ("duration_s: only 0 (the configured programme, config/identification.yaml) "
-                            f"is allowed, got {request.duration_s}")
-        return response
     values = supervisor.params.values
     identification = GraphIdentification(supervisor)
     try:
         result, summary = identification.run(model_from_values(values), sensor_from_values(values),
-                                             supervisor.rate_hz, str(values["reidentify.programme_file"]))
+                                             supervisor.rate_hz, str(values["reidentify.programme_file"]),
+                                             float(getattr(request, "duration_s", 0.0)))
     except (IdentificationError, PumpConfigError, ValueError) as exc:
         response.success, response.message = False, f"re-identification failed: {exc}"
         supervisor.last_error = response.message

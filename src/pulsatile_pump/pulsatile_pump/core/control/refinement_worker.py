@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import PumpConfigError
+from ..errors import PumpConfigError, require_range
 from ..model import PumpModel
 from ..sensor import SensorDynamics
 from ..waveform import FourierWaveform
@@ -110,9 +110,9 @@ class InlineRunner:
         pass
 
 
-def _worker_start(parent_pid: int) -> None:
-    """In the worker: one BLAS thread (the same numbers as the caller's), Ctrl-C left to the
-    parent (it stops the worker), and an exit when the parent is gone (SIGKILLed)."""
+def _worker_start(parent_pid: int, niceness: int) -> None:
+    """In the worker: one BLAS thread (the same numbers as the caller's), its niceness, Ctrl-C
+    left to the parent (it stops the worker), and an exit when the parent is gone (SIGKILLed)."""
     import signal
     import time
 
@@ -120,6 +120,8 @@ def _worker_start(parent_pid: int) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     limit_blas_threads(1)
+    if niceness:
+        os.nice(niceness)
 
     def watch() -> None:
         while os.getppid() == parent_pid:
@@ -137,14 +139,20 @@ def _warm_up() -> bool:
 
 class ProcessRunner:
     """Runs jobs one at a time in a spawned worker process (see module doc). A worker that died
-    (killed, out of memory) fails its job and is started again for the next one."""
+    (killed, out of memory) fails its job and is started again for the next one.
 
-    def __init__(self) -> None:
+    niceness: added to the worker's (0..19). Where no update waits for the worker, 10 leaves
+    the CPU to the update path on a loaded machine (the update's p99 with a job running beside
+    it: bench/refinement_timing.py); where the update waits for it (lockstep), 0.
+    """
+
+    def __init__(self, niceness: int = 0) -> None:
+        self.niceness = int(require_range("niceness", niceness, 0, 19))
         self._start()
 
     def _start(self) -> None:
         self._pool = ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn"),
-                                         initializer=_worker_start, initargs=(os.getpid(),))
+                                         initializer=_worker_start, initargs=(os.getpid(), self.niceness))
         self._warm = self._pool.submit(_warm_up)
 
     def submit(self, job: RefinementJob) -> Future:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from ..errors import PumpConfigError
 from ..rig import SimulatedRig
 from .config import IdentificationConfig
 from .data import LEAD_IN, LEVEL, PRBS, STEP, ExperimentData, Segment
@@ -258,3 +259,27 @@ def segment_recording(
         segments.append(segment)
     flow = np.asarray(flow_lpm, dtype=float)
     return ExperimentData(t, duty, flow, rate, tuple(segments), input_full_scale_counts)
+
+
+def scaled_to_duration(config: IdentificationConfig, duration_s: float) -> IdentificationConfig:
+    """The programme as one table lasting `duration_s` (what `reidentify`'s duration_s asks for;
+    0: as configured).
+
+    The staircase and the steps stay as configured: their holds are what the rig needs to
+    settle (shorter, the first levels of the default rig do not: 3.6 s instead of 4 s already
+    fails), and a longer hold adds nothing (each level is averaged over average_s once
+    settled). The time asked for beyond them goes to the PRBS, the part that measures the
+    resonance, averaging the noise over more bits: prbs_s = duration_s - the rest. Refused,
+    naming duration_s and its range in seconds, below the staircase and steps alone (no PRBS)
+    and beyond a 600 s PRBS.
+    """
+    fixed = expected_duration_s(config) - config.prbs_s
+    duration = float(duration_s)
+    if duration == 0.0:
+        return config
+    if not fixed <= duration <= fixed + 600.0:  # NaN too
+        raise PumpConfigError(
+            "duration_s", duration_s,
+            f"0 (the programme as configured, {fixed + config.prbs_s:g} s) or {fixed:g}..{fixed + 600:g} s "
+            f"(the staircase and steps, {fixed:g} s, then a PRBS for the rest)")
+    return config.with_changes(prbs_s=duration - fixed)
