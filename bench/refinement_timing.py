@@ -10,10 +10,12 @@ wait for the update). Each update's wall time is taken around `update()`:
            supervisor does when ilc.update_delay_periods is not 0);
   inline   on, the test and the rebuild inside the update (the supervisor before: an
            adoption's rebuild in the update).
-Per mode: update ms p50 / p99 / max, the adoptions (test period -> swap period), the error of the
-last five periods, flow in the loop (true) and measured. Without --realtime the periods follow
-each other as fast as the simulation goes (the worker has a few ms per period, so a swap comes
-many periods after its test); with it each period lasts its 0.8 s, as on a rig.
+Per mode: update ms p50 / p99 / max, the keeper's share of it (the update less the ILC's own
+learning step: submitting, taking a result in, the warm start at a swap), the adoptions (test
+period -> swap period), the error of the last five periods, flow in the loop (true) and
+measured. Without --realtime the periods follow each other as fast as the simulation goes (the
+worker has a few ms per period, so a swap comes many periods after its test); with it each
+period lasts its 0.8 s, as on a rig.
 
     nice -n 10 python -P bench/refinement_timing.py [--periods 60] [--realtime]
 
@@ -57,6 +59,7 @@ class Timed:
     def __init__(self, controller: ModelKeepingController):
         self.controller = controller
         self.update_ms: list[float] = []
+        self.keeper_ms: list[float] = []
 
     def __getattr__(self, name: str):
         return getattr(self.controller, name)
@@ -65,6 +68,9 @@ class Timed:
         began = time.perf_counter()
         table = self.controller.update(measured_lpm)
         self.update_ms.append(1e3 * (time.perf_counter() - began))
+        # the ILC's own learning step (ilc.last_update_s; the swapped-in one's after a swap):
+        # the rest is the keeper's (submitting, taking a result in, the warm start)
+        self.keeper_ms.append(self.update_ms[-1] - 1e3 * self.controller.inner.last_update_s)
         return table
 
 
@@ -89,6 +95,8 @@ def run(mode: str, periods: int, runner: ProcessRunner, realtime: bool) -> dict:
     return {
         "mode": mode, "update_ms_p50": float(np.percentile(update, 50)),
         "update_ms_p99": float(np.percentile(update, 99)), "update_ms_max": float(update.max()),
+        "keeper_ms_p99": float(np.percentile(timed.keeper_ms, 99)),
+        "keeper_ms_max": float(max(timed.keeper_ms)),
         "adoptions": [(h["tested_after_period"], h["period"]) for h in keeper.history], "tests": keeper.tests,
         "error": keeper.last_error,
         "true_mean_pct_last5": [period_error(r.true_flow_lpm, reference, 1000.0).mean_pct
@@ -110,13 +118,14 @@ def main() -> int:
         rows = [run(mode, args.periods, runner, args.realtime) for mode in MODES]
     finally:
         runner.close()
-    print(f"{'mode':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7}  adoptions (test -> swap)  "
-          "last 5 periods true / measured mean %")
+    print(f"{'mode':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'keeper p99/max':>14}  "
+          "adoptions (test -> swap)  last 5 periods true / measured mean %")
     for row in rows:
         series = " ".join(f"{t:.2f}/{m:.2f}" for t, m in zip(row["true_mean_pct_last5"],
                                                               row["measured_mean_pct_last5"], strict=True))
         print(f"{row['mode']:>7} {row['update_ms_p50']:7.2f} {row['update_ms_p99']:7.2f} "
-              f"{row['update_ms_max']:7.1f}  {row['adoptions']!s:<24}  {series}")
+              f"{row['update_ms_max']:7.1f} {row['keeper_ms_p99']:6.2f}/{row['keeper_ms_max']:<7.1f}"
+              f"  {row['adoptions']!s:<24}  {series}")
     out = ROOT / "bench" / "results" / "refinement_timing.json"
     result = {"periods": args.periods, "realtime": args.realtime, "gain": GAIN, "resonance": RESONANCE,
               "delay_periods": DELAY, "rows": rows}

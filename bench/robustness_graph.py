@@ -31,7 +31,9 @@ sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
 
 from pulsatile_pump.cli.run_graph import GraphOptions, run  # noqa: E402
 from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
+from pulsatile_pump.core.control.model_keeper import ModelKeepingController  # noqa: E402
 from pulsatile_pump.core.control.modes import make_controller  # noqa: E402
+from pulsatile_pump.core.control.refinement_worker import IlcBuilder  # noqa: E402
 from pulsatile_pump.core.identification import identify_rig  # noqa: E402
 from pulsatile_pump.core.identification.config import IdentificationConfig  # noqa: E402
 from pulsatile_pump.core.metrics import period_error  # noqa: E402
@@ -54,7 +56,8 @@ def run_one(index: int, draw: dict, periods: int, folder: Path, bench) -> dict:
     identified = identify_rig(SimulatedRig(plant, replace(config, gain_drift_fraction=0.0)),
                               IdentificationConfig.load(), sensor=config.sensor)
     model = identified.model
-    controller = make_controller("ilc", model, bench.WAVEFORM, 1000.0, sensor=config.sensor)
+    ilc = make_controller("ilc", model, bench.WAVEFORM, 1000.0, sensor=config.sensor)
+    controller = ModelKeepingController(ilc, IlcBuilder.like(ilc))  # the supervisor's: refinement on
     core = run_closed_loop(SimulatedRig(plant, config), controller, periods)
     rig_file = SimulatedRig(plant, config).save(folder / f"rig_{index}.yaml")
     model_file = model.save(folder / f"model_{index}.yaml", extra=config.sensor.to_parameters())

@@ -159,3 +159,21 @@ def test_the_periodic_state_is_the_state_a_periodic_table_returns_to():
     state = periodic_state(controller, duty)
     played = controller.model.actuator.quantise(duty)
     assert controller.lifted.next_state(state, played) == pytest.approx(state, rel=1e-9, abs=1e-9)
+
+
+def test_a_warm_start_with_tables_in_flight_changes_nothing():
+    """A rig that does not wait (delay 1): the rebuilt ILC on the same model and waveform keeps
+    the table in flight and goes on with the very same periods."""
+    from pulsatile_pump.core.control.model_keeper import warm_start
+
+    build = IlcBuilder(1000.0, IlcSettings(update_delay_periods=1), SensorDynamics())
+    series = []
+    for retarget in (False, True):
+        rig = SimulatedRig(paper_model(), RigConfig(seed=SEED))
+        controller = ModelKeepingController(build(paper_model(), WAVEFORM), build, refining=False)
+        results = run_closed_loop(rig, controller, 4, delay_periods=1)
+        if retarget:
+            controller.inner = warm_start(controller.inner, build(paper_model(), WAVEFORM), None, 1)
+        results += run_closed_loop(rig, controller, 3, delay_periods=1)
+        series.append([r.error.mean_pct for r in results])
+    assert series[0] == series[1]

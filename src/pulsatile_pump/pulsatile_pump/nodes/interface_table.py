@@ -85,7 +85,7 @@ NODES = {
     },
     "trajectory_generator": {
         "pub": [ri.REFERENCE, ri.FEEDFORWARD_TABLE, ri.MODEL, ri.STATUS, "/diagnostics"],
-        "sub": [],
+        "sub": [f"{ri.MODEL} (volatile: the models the supervisor adopts from then on)"],
         "srv": "",
     },
     "run_to_run_supervisor": {
@@ -119,6 +119,7 @@ def node_specs() -> dict[str, list]:
         reidentify,
         run_to_run_supervisor,
         sim_pump,
+        trajectory_generator,
     )
     from .run_config import control_specs, model_specs, waveform_specs
 
@@ -126,7 +127,7 @@ def node_specs() -> dict[str, list]:
     return {
         "sim_pump": sim_pump.SPECS + sim_pump.plant_and_rig_specs(),
         "flow_sensor": flow_sensor.SPECS,
-        "trajectory_generator": shared,
+        "trajectory_generator": trajectory_generator.SPECS + shared,
         "run_to_run_supervisor": (run_to_run_supervisor.SPECS + model_keeping.SPECS + reidentify.SPECS
                                   + shared),
         "bag_recorder": bag_recorder.SPECS,

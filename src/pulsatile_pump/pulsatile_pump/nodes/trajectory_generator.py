@@ -34,8 +34,8 @@ def model_yaml(values: dict[str, Any]) -> str:
     return yaml.safe_dump({"/**": {"ros__parameters": unflatten(params)}}, sort_keys=False)
 
 
-FOLLOW = ParamSpec("follow_model_topic", True,
-                   "adopt the model the supervisor publishes on `model` (refined, re-identified)")
+SPECS = [ParamSpec("follow_model_topic", True,
+                   "adopt the model the supervisor publishes on `model` (refined, re-identified)")]
 
 
 class TrajectoryGenerator(Node):
@@ -51,7 +51,7 @@ class TrajectoryGenerator(Node):
         self.publications = 0
         self.params = ParameterGuard(
             self,
-            [FOLLOW, *waveform_specs(), *model_specs(), *control_specs()],
+            [*SPECS, *waveform_specs(), *model_specs(), *control_specs()],
             validate=self._check,
             on_change=self._publish,
         )
@@ -69,7 +69,7 @@ class TrajectoryGenerator(Node):
         feedforward_table(candidate)
 
     def _publish(self, changed: set[str]) -> None:
-        if changed and changed <= {FOLLOW.name}:
+        if changed and changed <= {spec.name for spec in SPECS}:
             return
         reference_lpm, duty, model, waveform = feedforward_table(self.params.values)
         self.reference_pub.publish(ri.pack_vector(reference_lpm / ri.LPM_PER_M3S))

@@ -101,10 +101,20 @@ def warm_start(
     refinement: Refinement | None = None,
     tables_in_flight: int = 1,
 ) -> IterativeLearningController:
-    """new, carrying what old learned of the plant (see module doc). Returns new."""
-    new.start_state = transferred_state(old, new, tables_in_flight)
+    """new, carrying what old learned of the plant (see module doc). Returns new.
+
+    With the same waveform the tables in flight are old's, in the same basis: new keeps them as
+    what the rig plays first (its state at the start of the next period measured, its table the
+    one after them, as the ILC's own queue has it). A rig that does not wait (D = 1) played the
+    fresh controller's opening table once after every warm start before (2.3 % after a
+    refinement's swap at 0.8 % otherwise, bench/refinement_timing.py --realtime). With another
+    waveform the old tables are of another length: the state is taken after them.
+    """
+    same = _same_waveform(old, new)
+    in_flight = list(old._committed)[:tables_in_flight] if same else []
+    new.start_state = transferred_state(old, new, 0 if same else tables_in_flight)
     new.periods_seen = max(new.periods_seen, new.settings.skip_periods)  # not from rest: learn at once
-    if _same_waveform(old, new):
+    if same:
         law = old.law
         f = _harmonics_hz(old)
         law.ratio, law.ratio_variance = rereferenced_ratio(old.model, new.model, f, law.ratio,
@@ -123,8 +133,10 @@ def warm_start(
         prior = np.minimum(new.law.ratio_prior_variance, known)
         new.law.ratio_prior_variance = prior
         new.law.ratio_variance = prior.copy()
-    if new.settings.update_delay_periods == 0:
-        new._committed.clear()  # the opening: the table plus the correction from the state it meets
+    if same or new.settings.update_delay_periods == 0:
+        # the tables in flight, then the learned table plus the correction from the state it meets
+        new._committed.clear()
+        new._committed.extend(in_flight)
         new._commit_next()
     return new
 
@@ -171,7 +183,8 @@ class ModelKeepingController:
     def update(self, measured_lpm: np.ndarray) -> np.ndarray:
         """The ILC's update; then the last test's result taken in (a swap when it adopted) and
         the next test submitted (module doc)."""
-        self.inner.update(measured_lpm)
+        learning = self.inner
+        table = learning.update(measured_lpm)
         self.last_measured_lpm = np.asarray(measured_lpm, dtype=float)
         self.periods += 1
         if not self.refining:
@@ -180,7 +193,7 @@ class ModelKeepingController:
             self._take_result()
             if self._job is None and self.inner.periods_learned > 0:
                 self._submit()
-        return self.inner.table()
+        return table if self.inner is learning else self.inner.table()
 
     # -- the model kept current -----------------------------------------------------------
 
