@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pickle
 import threading
+import time
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -37,6 +38,14 @@ def stepped_rig() -> SimulatedRig:
 
 def keeper(runner=None, waits: bool = True) -> ModelKeepingController:
     return ModelKeepingController(BUILD(paper_model(), WAVEFORM), BUILD, runner=runner, waits=waits)
+
+
+def wait_until_ready(runner: ProcessRunner, timeout_s: float = 120.0) -> None:
+    """A last guard only: the worker imports numpy, scipy and the core before it is up."""
+    deadline = time.monotonic() + timeout_s
+    while not runner.ready():
+        assert time.monotonic() < deadline, "the worker did not start"
+        time.sleep(0.05)
 
 
 class GatedRunner:
@@ -138,14 +147,14 @@ def test_a_worker_that_died_keeps_the_model_and_says_why():
 
     runner = ProcessRunner()
     try:
-        runner._warm.result(timeout=120)
-        for pid in list(runner._pool._processes):
-            os.kill(pid, signal.SIGKILL)
+        wait_until_ready(runner)
+        os.kill(runner._process.pid, signal.SIGKILL)
+        runner._process.join(timeout=60)
         controller = keeper(runner)
         run_closed_loop(stepped_rig(), controller, 3)
         assert controller.model.name == "paper" and controller.inner.periods_learned == 2
-        assert "model refinement failed" in controller.state()["model_refinement_error"]
-        runner._warm.result(timeout=120)  # started again: the next tests run
+        assert "worker died" in controller.state()["model_refinement_error"]
+        wait_until_ready(runner)  # started again: the next tests run in it
         tests = controller.tests
         run_closed_loop(stepped_rig(), controller, 2)
         assert controller.tests > tests

@@ -12,10 +12,10 @@ period boundary (`ModelKeepingController`, model_keeper.py, states when).
 Where it runs:
   `InlineRunner`   in the caller, at once (the core's closed loop: nothing runs beside it).
   `ProcessRunner`  in one worker process (spawned: no fork of a process with DDS threads),
-                   started with the runner and warmed up (numpy, scipy, the core imported), so
-                   the first job does not pay for the start. A thread does not do: the build is
-                   mostly Python holding the GIL, and an update beside it took 30-39 ms at the
-                   99th percentile instead of 8.5 ms (measured here, any switch interval). The
+                   started with the runner (numpy, scipy, the core imported before it says it
+                   is up), fed over a pipe. A thread does not do: the build is mostly Python
+                   holding the GIL, and an update beside it took 30-39 ms at the 99th
+                   percentile instead of 8.5 ms (measured here, any switch interval). The
                    built controller comes back pickled (1.5 MB, 0.5 ms to load).
 Both give the very same numbers (the same code on the same inputs, one BLAS thread each).
 """
@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import os
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import Future
 from dataclasses import dataclass
 from multiprocessing import get_context
+from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
@@ -88,10 +88,6 @@ class RefinementJob:
         return refinement, self.build(refined, self.waveform)
 
 
-def _run(job: RefinementJob) -> tuple[Refinement, IterativeLearningController | None]:
-    return job.run()
-
-
 class InlineRunner:
     """Runs each job in the caller, at once (always ready)."""
 
@@ -110,9 +106,10 @@ class InlineRunner:
         pass
 
 
-def _worker_start(parent_pid: int, niceness: int) -> None:
-    """In the worker: one BLAS thread (the same numbers as the caller's), its niceness, Ctrl-C
-    left to the parent (it stops the worker), and an exit when the parent is gone (SIGKILLed)."""
+def _serve(connection: Connection, parent_pid: int, niceness: int) -> None:
+    """The worker: one BLAS thread (the same numbers as the caller's), its niceness, Ctrl-C left
+    to the parent (it stops the worker), an exit when the parent is gone (SIGKILLed too); then
+    jobs in, (ok, result or exception) out, until the pipe closes."""
     import signal
     import time
 
@@ -129,21 +126,31 @@ def _worker_start(parent_pid: int, niceness: int) -> None:
         os._exit(0)
 
     threading.Thread(target=watch, name="parent_watch", daemon=True).start()
-
-
-def _warm_up() -> bool:
-    from . import ilc, model_refinement  # noqa: F401  (imported: the first job runs at once)
-
-    return True
+    connection.send((True, "ready"))  # imported: a job runs at once from now on
+    while True:
+        try:
+            job = connection.recv()
+        except (EOFError, OSError):
+            return  # the caller closed the pipe: stop
+        try:
+            outcome = (True, job.run())
+        except Exception as exc:  # sent back: the caller reports it and keeps its model
+            outcome = (False, exc)
+        try:
+            connection.send(outcome)
+        except OSError:
+            return  # closed while the job ran
 
 
 class ProcessRunner:
-    """Runs jobs one at a time in a spawned worker process (see module doc). A worker that died
-    (killed, out of memory) fails its job and is started again for the next one.
+    """Runs jobs one at a time in a spawned worker process (see module doc), over a pipe: the
+    job is pickled by the caller as it is sent and the result read when the caller takes it
+    in, so no helper thread of the caller's process takes the GIL from the update
+    (concurrent.futures' process pool has two: submitting took 3.6-7.7 ms in 5 of 10 tries).
+    A worker that died (killed, out of memory) fails its job and is started again.
 
     niceness: added to the worker's (0..19). Where no update waits for the worker, 10 leaves
-    the CPU to the update path on a loaded machine (the update's p99 with a job running beside
-    it: bench/refinement_timing.py); where the update waits for it (lockstep), 0.
+    the CPU to the update path on a loaded machine; where the update waits for it (lockstep), 0.
     """
 
     def __init__(self, niceness: int = 0) -> None:
@@ -151,23 +158,84 @@ class ProcessRunner:
         self._start()
 
     def _start(self) -> None:
-        self._pool = ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn"),
-                                         initializer=_worker_start, initargs=(os.getpid(), self.niceness))
-        self._warm = self._pool.submit(_warm_up)
+        context = get_context("spawn")
+        self._connection, child = context.Pipe()
+        self._process = context.Process(target=_serve, args=(child, os.getpid(), self.niceness),
+                                        name="model_refinement", daemon=True)
+        self._process.start()
+        child.close()
+        self._ready = False
 
-    def submit(self, job: RefinementJob) -> Future:
+    def _poll(self) -> bool:
         try:
-            return self._pool.submit(_run, job)
-        except BrokenProcessPool as exc:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._start()
-            failed: Future = Future()
-            failed.set_exception(exc)
-            return failed
+            return self._connection.poll()
+        except (EOFError, OSError):
+            return True  # gone: the read says so
+
+    def _read(self) -> tuple[bool, Any]:
+        try:
+            return self._connection.recv()
+        except (EOFError, OSError) as exc:
+            return self._died(exc)
+
+    def _died(self, exc: BaseException) -> tuple[bool, Any]:
+        self.close()
+        self._start()
+        return False, RuntimeError(f"the model refinement worker died ({exc!r}); started again")
+
+    def outcome(self, block: bool) -> tuple[bool, Any] | None:
+        """The next job's (ok, result or exception); None when it is not there and not block.
+        The worker's first message only says it is up."""
+        if not self.ready():
+            if not block:
+                return None
+            started = self._read()
+            if not started[0]:
+                return started
+            self._ready = True
+        if not (block or self._poll()):
+            return None
+        return self._read()
 
     def ready(self) -> bool:
         """The worker has started and imported the core (a job now runs at once)."""
-        return self._warm.done() and self._warm.exception() is None
+        if not self._ready and self._poll():
+            self._ready = self._read()[0]
+        return self._ready
+
+    def submit(self, job: RefinementJob) -> _Pending:
+        """Send the job (a worker still starting reads it once it is up)."""
+        try:
+            self._connection.send(job)
+        except (EOFError, OSError) as exc:
+            return _Pending(self, self._died(exc))
+        return _Pending(self)
 
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        """Stop the worker (the pipe closed, it ends; killed if it does not within 1 s)."""
+        self._connection.close()
+        self._process.join(timeout=1.0)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join(timeout=1.0)
+
+
+class _Pending:
+    """The outcome of the job in the worker, with a Future's done() and result()."""
+
+    def __init__(self, runner: ProcessRunner, outcome: tuple[bool, Any] | None = None):
+        self.runner = runner
+        self.outcome = outcome
+
+    def done(self) -> bool:
+        if self.outcome is None:
+            self.outcome = self.runner.outcome(block=False)
+        return self.outcome is not None
+
+    def result(self) -> Any:
+        if self.outcome is None:
+            self.outcome = self.runner.outcome(block=True)
+        ok, value = self.outcome
+        if not ok:
+            raise value
+        return value
