@@ -102,6 +102,7 @@ def run(mode: str, periods: int, runner: ProcessRunner, realtime: bool) -> dict:
         "true_mean_pct_last5": [period_error(r.true_flow_lpm, reference, 1000.0).mean_pct
                                 for r in results[-5:]],
         "measured_mean_pct_last5": [r.error.mean_pct for r in results[-5:]], "update_ms": update.tolist(),
+        "keeper_ms": timed.keeper_ms,
     }
 
 

@@ -30,19 +30,15 @@ def rig_plant() -> tuple[list[float], list[float]]:
     return numerator, [float(v) for v in denominator]
 
 
-def test_reidentify_adopts_the_rig_model(ros_processes, probe, tmp_path):
-    from pulsatile_pump.core.model import PumpModel
-    from pulsatile_pump.core.yaml_io import flatten
-    from std_msgs.msg import String
-
+def start_on_the_rig(ros_processes, probe):
+    """The ILC supervisor and sim_pump (lockstep) on the rig_plant(); (supervisor process,
+    the period_metrics rows as they come, the count of learned periods)."""
     from pulsatile_pump import ros_interface as ri
 
     numerator, denominator = rig_plant()
     metrics: list[dict] = []
-    models: list[str] = []
     probe.node.create_subscription(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS,
                                    lambda m: metrics.append(ri.unpack_labelled(m)), ri.STREAM_QOS)
-    probe.node.create_subscription(String, ri.MODEL, lambda m: models.append(m.data), ri.LATCHED_QOS)
     supervisor = ros_processes.start("run_to_run_supervisor", ["-p", "controller:=ilc",
                                                                "-p", "report_optimum:=false"])
     ros_processes.start("sim_pump", [
@@ -52,6 +48,21 @@ def test_reidentify_adopts_the_rig_model(ros_processes, probe, tmp_path):
 
     def learned() -> int:
         return sum(1 for m in metrics if m.get("learned") == 1.0)
+
+    return supervisor, metrics, learned
+
+
+def test_reidentify_adopts_the_rig_model(ros_processes, probe, tmp_path):
+    from pulsatile_pump.core.model import PumpModel
+    from pulsatile_pump.core.yaml_io import flatten
+    from std_msgs.msg import String
+
+    from pulsatile_pump import ros_interface as ri
+
+    numerator, denominator = rig_plant()
+    models: list[str] = []
+    probe.node.create_subscription(String, ri.MODEL, lambda m: models.append(m.data), ri.LATCHED_QOS)
+    supervisor, metrics, learned = start_on_the_rig(ros_processes, probe)
 
     assert probe.spin_until(lambda: learned() >= 3, 120.0), ros_processes.log("run_to_run_supervisor")
     # what a lab types (`ros2 service call` where there is a ros2 CLI): identify --in-graph

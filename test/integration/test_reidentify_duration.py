@@ -23,24 +23,11 @@ def test_reidentify_for_a_duration(ros_processes, probe):
     import yaml
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.core.yaml_io import flatten
-    from test_reidentify import rig_plant
+    from test_reidentify import start_on_the_rig
 
-    from pulsatile_pump import ros_interface as ri
     from pulsatile_pump_interfaces.srv import Reidentify
 
-    numerator, denominator = rig_plant()
-    metrics: list[dict] = []
-    probe.node.create_subscription(ri.PERIOD_METRICS_TYPE, ri.PERIOD_METRICS,
-                                   lambda m: metrics.append(ri.unpack_labelled(m)), ri.STREAM_QOS)
-    supervisor = ros_processes.start("run_to_run_supervisor", ["-p", "controller:=ilc",
-                                                               "-p", "report_optimum:=false"])
-    ros_processes.start("sim_pump", [
-        "-p", "mode:=lockstep", "-p", "publish_clock:=false", "-p", "rig.seed:=3",
-        "-p", f"plant.numerator:={numerator}", "-p", f"plant.denominator:={denominator}",
-    ])
-
-    def learned() -> int:
-        return sum(1 for m in metrics if m.get("learned") == 1.0)
+    supervisor, _metrics, learned = start_on_the_rig(ros_processes, probe)
 
     assert probe.spin_until(lambda: learned() >= 2, 120.0), ros_processes.log("run_to_run_supervisor")
     refused = probe.call(Reidentify, "/reidentify", Reidentify.Request(duration_s=10.0), timeout_s=60.0)
