@@ -31,6 +31,8 @@
       mode: paper
     run_to_run:
       gamma_counts_per_lpm: 5.0
+    model_refinement:
+      enabled: true           # ILC: refine the model while running (test and rebuild in a worker: docs/control.md)
 /**/bag_recorder:
   ros__parameters:
     use_sim_time: false

@@ -34,6 +34,8 @@
       damping: 0.7
     run_to_run:
       gamma_counts_per_lpm: 5.0
+    model_refinement:
+      enabled: true           # ILC: refine the model while running (test and rebuild in a worker: docs/control.md)
 /**/bag_recorder:
   ros__parameters:
     use_sim_time: true        # bag times on the rig's sample clock (/clock from sim_pump)
