@@ -186,3 +186,23 @@ def test_a_warm_start_with_tables_in_flight_changes_nothing():
         results += run_closed_loop(rig, controller, 3, delay_periods=1)
         series.append([r.error.mean_pct for r in results])
     assert series[0] == series[1]
+
+
+def test_an_answer_given_up_on_does_not_become_the_next_ones():
+    """refining turned off while a job runs: its answer is still read off the pipe, in order,
+    so the next job gets its own."""
+    runner = ProcessRunner()
+    try:
+        wait_until_ready(runner)
+        controller = keeper(runner, waits=False)
+        run_closed_loop(stepped_rig(), controller, 2)
+        first = controller._job[0]
+        controller.refining = False
+        run_closed_loop(stepped_rig(), controller, 1)  # the job dropped, its answer not yet read
+        second = runner.submit(controller.job())
+        refinement, _ = second.result()
+        assert first.outcome is not None and first.outcome[0]  # read first, kept apart
+        # the second answer is the second job's (other data: another statistic), not the first's
+        assert refinement.statistic != first.outcome[1][0].statistic
+    finally:
+        runner.close()

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections import deque
 from concurrent.futures import Future
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -165,6 +166,7 @@ class ProcessRunner:
         self._process.start()
         child.close()
         self._ready = False
+        self._waiting: deque[_Pending] = deque()  # sent, not answered yet, oldest first
 
     def _poll(self) -> bool:
         try:
@@ -179,37 +181,42 @@ class ProcessRunner:
             return self._died(exc)
 
     def _died(self, exc: BaseException) -> tuple[bool, Any]:
+        failure = (False, RuntimeError(f"the model refinement worker died ({exc!r}); started again"))
+        for pending in self._waiting:  # their jobs are gone with it
+            pending.outcome = failure
         self.close()
         self._start()
-        return False, RuntimeError(f"the model refinement worker died ({exc!r}); started again")
+        return failure
 
-    def outcome(self, block: bool) -> tuple[bool, Any] | None:
-        """The next job's (ok, result or exception); None when it is not there and not block.
-        The worker's first message only says it is up."""
-        if not self.ready():
-            if not block:
-                return None
-            started = self._read()
-            if not started[0]:
-                return started
-            self._ready = True
-        if not (block or self._poll()):
-            return None
-        return self._read()
+    def fill(self, pending: _Pending, block: bool) -> None:
+        """Read the worker's answers, in the order the jobs went out, until pending has its own
+        (or, not blocking, while there are any): a job given up by the caller still takes its
+        answer off the pipe. The worker's first message only says it is up."""
+        while pending.outcome is None:
+            if not (block or self._poll()):
+                return
+            message = self._read()
+            if not self._ready and message[0]:
+                self._ready = True
+                continue
+            if self._waiting:
+                self._waiting.popleft().outcome = message
 
     def ready(self) -> bool:
         """The worker has started and imported the core (a job now runs at once)."""
-        if not self._ready and self._poll():
-            self._ready = self._read()[0]
+        if not self._ready and self._poll() and self._read()[0]:  # its first message: it is up
+            self._ready = True
         return self._ready
 
     def submit(self, job: RefinementJob) -> _Pending:
         """Send the job (a worker still starting reads it once it is up)."""
+        pending = _Pending(self)
+        self._waiting.append(pending)
         try:
             self._connection.send(job)
         except (EOFError, OSError) as exc:
-            return _Pending(self, self._died(exc))
-        return _Pending(self)
+            self._died(exc)
+        return pending
 
     def close(self) -> None:
         """Stop the worker (the pipe closed, it ends; killed if it does not within 1 s)."""
@@ -228,13 +235,11 @@ class _Pending:
         self.outcome = outcome
 
     def done(self) -> bool:
-        if self.outcome is None:
-            self.outcome = self.runner.outcome(block=False)
+        self.runner.fill(self, block=False)
         return self.outcome is not None
 
     def result(self) -> Any:
-        if self.outcome is None:
-            self.outcome = self.runner.outcome(block=True)
+        self.runner.fill(self, block=True)
         ok, value = self.outcome
         if not ok:
             raise value
