@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
-ROS_DOMAIN_ID = 95
+ROS_DOMAIN_ID = 98
 SEED = 3
 PERIODS = 10
 GAIN, RESONANCE = 0.9, 1.1

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
-ROS_DOMAIN_ID = 96
+ROS_DOMAIN_ID = 99
 DURATION_S = 75.0
 
 
