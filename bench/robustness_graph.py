@@ -32,7 +32,9 @@ sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
 
 from pulsatile_pump.cli.run_graph import GraphOptions, run  # noqa: E402
 from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
+from pulsatile_pump.core.control.model_keeper import ModelKeepingController  # noqa: E402
 from pulsatile_pump.core.control.modes import make_controller  # noqa: E402
+from pulsatile_pump.core.control.refinement_worker import IlcBuilder  # noqa: E402
 from pulsatile_pump.core.control.scenarios import changed_rig  # noqa: E402
 from pulsatile_pump.core.identification import identify_rig  # noqa: E402
 from pulsatile_pump.core.identification.config import IdentificationConfig  # noqa: E402
@@ -56,7 +58,8 @@ def run_one(index: int, draw: dict, periods: int, step_at: int, folder: Path, be
     identified = identify_rig(SimulatedRig(plant, replace(config, gain_drift_fraction=0.0)),
                               IdentificationConfig.load(), sensor=config.sensor)
     model = identified.model
-    controller = make_controller("ilc", model, bench.WAVEFORM, 1000.0, sensor=config.sensor)
+    ilc = make_controller("ilc", model, bench.WAVEFORM, 1000.0, sensor=config.sensor)
+    controller = ModelKeepingController(ilc, IlcBuilder.like(ilc))  # the supervisor's: refinement on
     after = bench.plant_of(draw, base, after=True)
     rig = SimulatedRig(plant, config)
     core = run_closed_loop(rig, controller, step_at)

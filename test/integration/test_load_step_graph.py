@@ -34,7 +34,9 @@ def stepped_plant():
 def core_results():
     """The core's closed loop on sim_pump's default rig (paper plant, RigConfig defaults)."""
     from pulsatile_pump.core.closed_loop import run_closed_loop
+    from pulsatile_pump.core.control.model_keeper import ModelKeepingController
     from pulsatile_pump.core.control.modes import make_controller
+    from pulsatile_pump.core.control.refinement_worker import IlcBuilder
     from pulsatile_pump.core.control.scenarios import changed_rig
     from pulsatile_pump.core.model import PumpModel, paper_model
     from pulsatile_pump.core.paths import config_file
@@ -43,9 +45,10 @@ def core_results():
     from pulsatile_pump.core.waveform import FourierWaveform
 
     rig = SimulatedRig(paper_model(), RigConfig(seed=SEED))
-    controller = make_controller("ilc", PumpModel.load(config_file("model.yaml")),
-                                 FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")),
-                                 1000.0, sensor=SensorDynamics())
+    ilc = make_controller("ilc", PumpModel.load(config_file("model.yaml")),
+                          FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml")),
+                          1000.0, sensor=SensorDynamics())
+    controller = ModelKeepingController(ilc, IlcBuilder.like(ilc))  # the supervisor's: refinement on
     before = run_closed_loop(rig, controller, STEP_AT)
     return before + run_closed_loop(changed_rig(rig, stepped_plant()), controller, PERIODS - STEP_AT)
 
