@@ -166,3 +166,30 @@ def test_sim_takes_the_rigs_sensor_and_writes_it_beside_the_model(tmp_path, caps
     assert main(["--sim", "--sensor-order", "9", "--output", str(tmp_path / "m.yaml")]) == 2
     assert "sensor.order" in capsys.readouterr().err
     assert not (tmp_path / "m.yaml").exists()
+
+
+def test_the_model_file_holds_the_learning_prior_the_supervisor_builds_its_ilc_with(tmp_path):
+    """identify writes ilc.*_uncertainty (3 standard errors of its fit) beside the model; the
+    supervisor's configuration builds the ILC with them, and a hand-written model file without
+    them keeps the settings' defaults."""
+    from pulsatile_pump.core.control.learning_law import LawSettings, identified_uncertainty
+    from pulsatile_pump.core.identification import identify_rig
+    from pulsatile_pump.core.paths import config_file
+    from pulsatile_pump.core.rig import SimulatedRig
+    from pulsatile_pump.core.yaml_io import read_ros_parameters
+    from pulsatile_pump.nodes.run_config import LEARNING_PRIOR, make_controller
+
+    result = identify_rig(SimulatedRig.load(config_file("sim_rig.yaml")))
+    written = read_ros_parameters(result.save_model(tmp_path / "model.yaml"))
+    expected = identified_uncertainty(result.report["parameters"], result.report["std_errors"])
+    assert {name: written[f"ilc.{name}"] for name in LEARNING_PRIOR} == expected
+    assert expected["resonance_uncertainty"] < LawSettings.resonance_uncertainty / 10  # known far better
+
+    base = {"controller": "ilc", "table_rate_hz": 1000.0, "run_to_run.gamma_counts_per_lpm": 5.0,
+            "feedforward.cutoff_hz": 10.0, "feedforward.damping": 0.7, "inversion.bandwidth_hz": 20.0,
+            "waveform_file": str(config_file("waveforms", "fistula_paper.yaml"))}
+    identified = make_controller({**base, **written})
+    hand_written = make_controller({**base, **read_ros_parameters(config_file("model.yaml"))})
+    for name in LEARNING_PRIOR:
+        assert getattr(identified.settings, name) == expected[name]
+        assert getattr(hand_written.settings, name) == getattr(LawSettings, name)

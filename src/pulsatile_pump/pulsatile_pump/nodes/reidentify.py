@@ -213,7 +213,7 @@ def serve(supervisor: Any, request: Any, response: Any) -> Any:
     # the programme's samples are not periods of the table: drop them and the period they cut
     supervisor.ignore_flow_before_s = identification.last_sample_s
     supervisor.forget_samples()
-    params = result.model.to_parameters("model.")
+    params = {**result.model.to_parameters("model."), **result.learning_prior_parameters()}
     supervisor.rebuild_cold = True  # the programme ends with the pump standing: learn from rest
     try:
         # atomically: one change, one rebuild (set_parameters sets, and rebuilds, one by one)

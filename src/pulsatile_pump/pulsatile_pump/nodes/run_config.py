@@ -54,6 +54,27 @@ def model_specs() -> list[ParamSpec]:
     ]
 
 
+LEARNING_PRIOR = ("model_uncertainty", "resonance_uncertainty", "damping_uncertainty")
+"""The ILC settings that say how well the model is known (identify writes them as ilc.*)."""
+
+
+def learning_prior_specs() -> list[ParamSpec]:
+    """ilc.*_uncertainty: the model's errors the ILC's learning assumes (its ratio prior). The
+    defaults hold for a hand-written model; identify writes 3 standard errors of its fit beside
+    the model (core.control.learning_law.identified_uncertainty)."""
+    from ..core.control.learning_law import LawSettings
+
+    return [
+        ParamSpec("ilc.model_uncertainty", LawSettings.model_uncertainty,
+                  "the model's gain error the learning assumes, relative (identify writes it)", 0.01, 2.0),
+        ParamSpec("ilc.resonance_uncertainty", LawSettings.resonance_uncertainty,
+                  "the model's resonance-frequency error the learning assumes, relative (identify writes it)",
+                  0.0, 0.9),
+        ParamSpec("ilc.damping_uncertainty", LawSettings.damping_uncertainty,
+                  "the model's damping error the learning assumes, factor (identify writes it)", 1.0, 10.0),
+    ]
+
+
 def sensor_from_values(values: dict[str, Any]) -> SensorDynamics:
     """The sensor's known dynamics of a configuration (defaults where a value is missing)."""
     return SensorDynamics.from_parameters(
@@ -194,7 +215,8 @@ def make_controller(values: dict[str, Any]):
         if name == "ilc":
             from ..core.control.ilc import IlcSettings
 
-            ilc = IlcSettings(update_delay_periods=int(values.get("ilc.update_delay_periods", 0)))
+            prior = {name: float(values[f"ilc.{name}"]) for name in LEARNING_PRIOR if f"ilc.{name}" in values}
+            ilc = IlcSettings(update_delay_periods=int(values.get("ilc.update_delay_periods", 0)), **prior)
         return modes.make_controller(
             name,
             model,

@@ -41,7 +41,7 @@ from .model_keeping import PARAMETERS as KEEPER_PARAMETERS
 from .model_keeping import SPECS as KEEPER_SPECS
 from .model_keeping import SupervisorModelKeeper, follow_model
 from .reidentify import SPECS as REIDENTIFY_SPECS
-from .run_config import control_specs, make_controller, model_specs, waveform_specs
+from .run_config import control_specs, learning_prior_specs, make_controller, model_specs, waveform_specs
 
 SPECS = [
     ParamSpec(
@@ -74,6 +74,7 @@ SPECS = [
               "0 when the rig waits for the update (lockstep sim_pump), 1 when it does not "
               "(realtime sim_pump, Arduino); 0 also ends a period after N samples, otherwise it runs to the "
               "next period start", 0, 3),
+    *learning_prior_specs(),
 ]
 
 METRIC_LABELS = tuple(PERIOD_METRIC_FIELDS)

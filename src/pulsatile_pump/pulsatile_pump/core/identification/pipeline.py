@@ -66,13 +66,26 @@ class IdentificationResult:
         take into account (order 0, no delay when none was known: the model holds the sensor's lag)."""
         return (self.sensor or SensorDynamics(order=0)).to_parameters("sensor.")
 
+    def learning_prior_parameters(self) -> dict[str, float]:
+        """ilc.* for the model file: the model's parameter errors the ILC's learning assumes,
+        from this fit's standard errors (core.control.learning_law.identified_uncertainty): an
+        identified model is known far better than the defaults a hand-written model gets."""
+        from ..control.learning_law import identified_uncertainty
+
+        prior = identified_uncertainty(self.report["parameters"], self.report["std_errors"])
+        return {f"ilc.{name}": value for name, value in prior.items()}
+
     def save_model(self, path: str | Path, header: str = "") -> Path:
-        """The model file: model.* and, in the same section, sensor.* (PumpModel.load ignores them)."""
+        """The model file: model.* and, in the same section, sensor.* and the learning's prior
+        ilc.* (PumpModel.load ignores them)."""
         note = (header + "\n" if header else "") + (
             "sensor.*: the flow sensor's known filter and delay, taken out of the model (the model is\n"
-            "the flow before the sensor); order 0 and no delay: none known, the model includes its lag."
+            "the flow before the sensor); order 0 and no delay: none known, the model includes its lag.\n"
+            "ilc.*_uncertainty: the model's errors the ILC's learning assumes (3 standard errors of\n"
+            "this fit)."
         )
-        return self.model.save(path, note, extra=self.sensor_parameters())
+        extra = {**self.sensor_parameters(), **self.learning_prior_parameters()}
+        return self.model.save(path, note, extra=extra)
 
 
 def level_statistics(
