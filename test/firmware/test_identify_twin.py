@@ -12,12 +12,10 @@ zeros). Timing is the firmware's simulated clock.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 import simharness
-from twin_helpers import twin_domain
+from twin_helpers import core_identification, twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
 
@@ -69,16 +67,11 @@ def test_identify_lines_the_programme_up_at_the_sync_edge(through_twin):
 
 
 def test_model_through_the_firmware_matches_identify_rig(through_twin):
-    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
     from pulsatile_pump.core.model import PumpModel
-    from pulsatile_pump.twin.config import TwinConfig
 
     run, config = through_twin
     report = run.report
-    twin = TwinConfig.load()
-    rig = twin.rig()
-    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
-    core = identify_rig(rig, IdentificationConfig.load(config), sensor=rig.config.sensor)
+    core = core_identification(config, SEED)
     through = report["parameters"]
     for name, goal in GOALS_PERCENT.items():
         reference = core.dynamics.parameters[name]

@@ -12,12 +12,11 @@ tolerances of it; the learning goes on below 1 % mean on the new model.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 import pytest
 import yaml
-from twin_helpers import twin_domain
+from twin_helpers import core_identification, twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
 
@@ -59,17 +58,11 @@ def call_reidentify(timeout_s: float):
         rclpy.try_shutdown(context=context)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "open defect (issue 13): in the running twin graph the reidentify service lined the programme "
-    "up by cross-correlation (correlation 0.58, start 6.257 s) instead of at the firmware's sync "
-    "mark in 1 of 2 CI trials; identify's own path through the twin (test_identify_twin) holds"))
 def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
     from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
-    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.core.yaml_io import flatten
     from pulsatile_pump.testing.short_programme import write_short_programme
-    from pulsatile_pump.twin.config import TwinConfig
 
     programme = write_short_programme(tmp_path / "identification.yaml")
     began = time.monotonic()
@@ -84,7 +77,10 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
             assert monitor.wait_for_periods(3, 240.0), graph.log("run_to_run_supervisor")[-3000:]
             answer = call_reidentify(600.0)
             before = len(monitor.metrics)
-            monitor.wait_for_periods(before + 7, 240.0)
+            # the periods the programme cut come first, unscored (how many depends on when the
+            # chain started), then the restart's transient: wait for what is checked, 4 learned
+            monitor.wait_for_periods(before + 1000, 240.0, abort=lambda: sum(
+                row.get("learned") == 1.0 for row in monitor.metrics[before:]) >= 4)
             after = list(monitor.metrics[before:])
         finally:
             monitor.close()
@@ -98,10 +94,7 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
     params = flatten(next(iter(yaml.safe_load(answer.model_yaml).values()))["ros__parameters"])
     model = PumpModel.from_parameters(params)
 
-    twin = TwinConfig.load()
-    rig = twin.rig()
-    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
-    core = identify_rig(rig, IdentificationConfig.load(programme), sensor=rig.config.sensor)
+    core = core_identification(programme, SEED)
     assert (len(model.numerator), len(model.denominator)) == (len(core.model.numerator),
                                                                len(core.model.denominator))
     through, reference = characteristics(model), characteristics(core.model)

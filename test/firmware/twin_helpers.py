@@ -1,8 +1,10 @@
-"""Shared by the twin tests: a module's DDS domain for run_graph's processes and its monitor."""
+"""Shared by the twin tests: a module's DDS domain for run_graph's processes and its monitor; the
+core's identification they compare with."""
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 
 from domains import domain_id
@@ -28,3 +30,29 @@ def twin_domain(base: int):
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
+
+
+@functools.lru_cache(maxsize=4)
+def _core_identification(programme_text: str, seed: int):
+    import tempfile
+    from dataclasses import replace
+    from pathlib import Path
+
+    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
+    from pulsatile_pump.twin.config import TwinConfig
+
+    twin = TwinConfig.load()
+    rig = twin.rig()
+    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=seed))
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "identification.yaml"
+        path.write_text(programme_text)
+        return identify_rig(rig, IdentificationConfig.load(path), sensor=rig.config.sensor)
+
+
+def core_identification(programme, seed: int):
+    """identify_rig on the twin's plant, noise and `seed` with the programme file: the reference
+    of the twin's identification tests (computed once per session for the same programme)."""
+    from pathlib import Path
+
+    return _core_identification(Path(programme).read_text(), seed)

@@ -80,3 +80,35 @@ def test_the_flow_on_the_programmes_grid_fits_the_model_of_an_exact_alignment(ex
         error_as_came = abs(as_came.dynamics.parameters[name] / reference - 1.0)
         error_on_grid = abs(on_grid.dynamics.parameters[name] / reference - 1.0)
         assert error_on_grid < 0.5 * error_as_came, (name, error_on_grid, error_as_came)
+
+
+REST = 5000
+"""The supervisor's re-identification: 5 s at duty 0 before the programme (nodes/reidentify)."""
+
+
+@pytest.fixture(scope="module")
+def after_a_waveform(experiment):
+    """(table with the rest in front, flow on the fine grid): the pump plays a 1 Hz waveform, then
+    the table from its rest (the flow decays through it, which the prediction from rest lacks)."""
+    _, model, table, _ = experiment
+    waveform = 0.45 + 0.25 * np.sin(2 * np.pi * np.arange(3 * int(RATE_HZ)) / RATE_HZ) ** 3
+    rested = np.concatenate([np.zeros(REST), table])
+    played = np.concatenate([waveform, rested, np.zeros(LEAD_IN)])
+    b, a = zoh_discretise(np.array(model.numerator), np.array(model.denominator), 1.0 / (RATE_HZ * FINE))
+    counts = model.counts_from_duty(model.actuator.quantise(np.repeat(played, FINE)))
+    return rested, model.nonlinearity.physical_flow(signal.lfilter(b, a, counts))
+
+
+@pytest.mark.parametrize("phase", [0.25, 0.75])
+def test_a_programme_after_a_waveform_is_lined_up_from_its_rest(experiment, after_a_waveform, phase):
+    """The table's leading rest is left out of the comparison: compared over it, the waveform's
+    decay (not in the prediction from rest) cuts the correlation to 0.69 here and, through the
+    twin graph (0.57), moved the start a whole sample, onto the bound of the mark's sample."""
+    _, model, _, _ = experiment
+    rested, fine = after_a_waveform
+    _, flow = sampled(fine, phase)
+    start = 3 * int(RATE_HZ)  # the first flow sample at or after the table's start: the mark
+    aligned = line_up(rested, RATE_HZ, flow, model, marks=[start - 1000, start, start + 1000])
+    assert aligned.mark == start
+    assert abs((start - aligned.start) - phase) < 0.15, aligned.start
+    assert aligned.correlation > 0.9

@@ -315,8 +315,10 @@ def lined_up(
     before it), the flow read at the start of each table sample."""
     rate = float(1.0 / np.median(np.diff(flow_t)))
     aligned = line_up(table, rate, flow, PumpModel.load(config_file("model.yaml")), marks, sensor)
-    start = int(np.ceil(aligned.start - 1e-9))
-    how = "at a sync mark" if start in set(np.asarray(marks).tolist()) else "by cross-correlation"
+    # the mark used, not the start rounded up: a start on the bound of the mark's sample (mark - 1)
+    # was read as found by cross-correlation alone
+    start = aligned.mark if aligned.mark is not None else int(np.ceil(aligned.start - 1e-9))
+    how = "at a sync mark" if aligned.mark is not None else "by cross-correlation"
     print(f"identify: the programme was lined up with the flow: it starts {how} at flow sample {start} "
           f"(t = {flow_t[start]:.4f} s on the flow's clock; {start - aligned.start:.2f} of a sample "
           f"before it), the pump's clock {-aligned.clock_error_ppm:+.0f} ppm against the flow's "

@@ -7,9 +7,10 @@ duty table (arduino_bridge: as the firmware's chained play-once); `flow`, `perio
 `duty_applied` are collected by a helper node spun in its own thread (the supervisor's executor
 waits in the service call, so it neither learns nor sends a table meanwhile: a table would end
 the firmware's chain) until the pump has played the whole table: seen in `duty_applied` when
-the pump reports every sample (sim_pump), else when the flow covers the table and
-PLAYED_MARGIN_S after the first flow sample after it went out (a rig: `duty_applied` is the
-firmware's 0.1 s status poll). A pump that reports every sample gives the programme's start
+the pump reports every sample (sim_pump), else when the flow covers the table from its sync
+mark (`rig_programme_end_s`; a rig: `duty_applied` is the firmware's 0.1 s status poll). The
+table goes out only once 1 s of flow reached the helper: what flow_sensor published before it
+matched the helper's readers never arrives. A pump that reports every sample gives the programme's start
 itself (`programme_start`, exact); a rig's programme is lined up with the flow as `identify`
 does (cross-correlation, the sync mark, the flow read on the programme's grid:
 cli.identify.lined_up). Then it is fitted by core.identification's fit_from_data with the
@@ -43,6 +44,7 @@ SPECS = [
 """The supervisor's parameters for this service."""
 READER_DEPTH = 10000  # blocks the reader may hold (the pump runs 10x real time and more)
 PLAYED_MARGIN_S = 2.0  # flow beyond the table's length before a rig's playback counts as done
+END_MARGIN_S = 0.2  # flow past the programme's end seen from its sync mark (filter, a block's rounding)
 REST_S = 5.0  # duty 0 before the programme: the slow pole (~0.3 s) and the resonance (~0.8 s) die out
 
 
@@ -68,6 +70,25 @@ def programme_start(duty_t_s: np.ndarray, duty: np.ndarray, played: np.ndarray) 
     return None
 
 
+def rig_programme_end_s(sent_s: float, marks_s: list[float], length_s: float, clock_error: float) -> float:
+    """Flow time (s) by which a rig has played the table: its length (on a pump clock up to
+    `clock_error` slow: alignment.MAX_CLOCK_ERROR) past its start. The start is the last sync
+    mark since the table went out (the periodic table's boundary the firmware starts it at; a
+    chained play-once raises no other, and the pump stops after it), so a chain that starts
+    late (a loaded bridge uploading its first chunk) is still recorded to its end; without a
+    mark, PLAYED_MARGIN_S past the first flow sample after it went out. A mark more than the
+    table's length after that is not the programme's (a pump playing a table again after it)."""
+    marks = [m for m in marks_s if sent_s <= m <= sent_s + length_s]
+    if not marks:
+        return sent_s + length_s + PLAYED_MARGIN_S
+    return max(marks) + length_s * (1.0 + clock_error) + END_MARGIN_S
+
+
+def flow_span_s(blocks: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """Flow time (s) the blocks received so far cover, 0 before two samples."""
+    return float(blocks[-1][0][-1] - blocks[0][0][0]) if blocks else 0.0
+
+
 class GraphIdentification:
     """One identification through the running pump (see module doc)."""
 
@@ -81,8 +102,16 @@ class GraphIdentification:
         """(IdentificationResult, its summary); raises IdentificationError with the reason."""
         # imported here: the identification stack (and cli.identify's figures) is not needed
         # to start the supervisor, only to answer this service
-        from ..cli.identify import held_values_at, lined_up_at_marks, time_ordered_lpm, trim_to_programme
+        from ..cli.identify import (
+            FLOW_BEFORE_PROGRAMME_S,
+            FLOW_WAIT_S,
+            held_values_at,
+            lined_up_at_marks,
+            time_ordered_lpm,
+            trim_to_programme,
+        )
         from ..core.identification import IdentificationConfig, fit_from_data, programme_table
+        from ..core.identification.alignment import MAX_CLOCK_ERROR
         from ..core.identification.errors import IdentificationError
 
         config = IdentificationConfig.load(programme_file or None)
@@ -96,13 +125,15 @@ class GraphIdentification:
         duty: list[tuple[np.ndarray, np.ndarray]] = []
         deep = copy.copy(ri.STREAM_QOS)
         deep.depth = READER_DEPTH
+        marks_s: list[float] = []  # period starts on the flow's clock: the programme's sync pulse
+        # announced before `flow` (discovery announces a participant's readers in order): once flow
+        # arrives from flow_sensor, its period_start writer knows this reader too
+        node.create_subscription(ri.PERIOD_START_TYPE, ri.PERIOD_START,
+                                 lambda m: marks_s.append(ri.unpack_period_start(m)[1]), ri.EVENT_QOS)
         node.create_subscription(ri.FLOW_TYPE, ri.FLOW,
                                  lambda m: flow.append(ri.unpack_samples(m)), deep)
         node.create_subscription(ri.DUTY_APPLIED_TYPE, ri.DUTY_APPLIED,
                                  lambda m: duty.append(ri.unpack_samples(m)), deep)
-        marks_s: list[float] = []  # period starts on the flow's clock: the programme's sync pulse
-        node.create_subscription(ri.PERIOD_START_TYPE, ri.PERIOD_START,
-                                 lambda m: marks_s.append(ri.unpack_period_start(m)[1]), ri.EVENT_QOS)
         publisher = node.create_publisher(ri.PLAY_ONCE_TABLE_TYPE, ri.PLAY_ONCE_TABLE, ri.LATCHED_QOS)
         executor = SingleThreadedExecutor(context=self.parent.context)
         executor.add_node(node)
@@ -112,6 +143,12 @@ class GraphIdentification:
         try:
             self._wait(lambda: publisher.get_subscription_count() > 0 and node.count_publishers(ri.FLOW) > 0,
                        "no pump on play_once_table / flow")
+            # flow reaching this reader, not only a writer known: a rig's flow and sync marks
+            # published before flow_sensor matched it are lost (the programme's start among them)
+            idle_after = time.monotonic() + FLOW_WAIT_S  # an idle lockstep pump publishes nothing
+            self._wait(lambda: flow_span_s(flow) >= FLOW_BEFORE_PROGRAMME_S
+                       or (not flow and time.monotonic() > idle_after),
+                       "no flow reached the re-identification", progress=lambda: len(flow))
             sent_after = len(flow)
             publisher.publish(ri.pack_table(table, 0, rate_hz, node.get_clock().now().to_msg()))
             played = model.actuator.quantise(table)
@@ -126,8 +163,9 @@ class GraphIdentification:
                     if window[0] is not None:
                         newest_flow = max(b[0][-1] for b in list(flow))  # the flow may trail its duty
                         return min(duty_t.max(), newest_flow) >= window[0] + length_s
-                blocks = list(flow)[sent_after:]  # a rig: the flow covers the table and a margin
-                return bool(blocks) and blocks[-1][0][-1] >= blocks[0][0][0] + length_s + PLAYED_MARGIN_S
+                blocks = list(flow)[sent_after:]  # a rig: the flow covers the table from its start
+                return bool(blocks) and blocks[-1][0][-1] >= rig_programme_end_s(
+                    blocks[0][0][0], list(marks_s), length_s, MAX_CLOCK_ERROR)
 
             self._wait(finished, "the pump did not play the programme", progress=lambda: len(flow))
         finally:

@@ -57,6 +57,8 @@ class Alignment:
     start: float
     samples_per_table_sample: float
     correlation: float
+    mark: int | None = None
+    """The sync mark (flow sample) that bounds the start, None when none was near it."""
 
     @property
     def clock_error_ppm(self) -> float:
@@ -106,6 +108,24 @@ def _peak_between_samples(measured: np.ndarray, template: np.ndarray, lag: int) 
     return lo + 1 + float(np.clip(step, -1.0, 1.0))
 
 
+LEAD_MARGIN_S = 0.2
+"""Idle table samples kept before the first driven one in the comparison: the 20 Hz low-pass
+(run forwards and backwards) spreads the first edge over about 50 ms before it."""
+
+
+def driven_from(table: np.ndarray, rate_hz: float) -> int:
+    """First table sample the comparison uses: the table's leading idle (duty 0) samples, but
+    LEAD_MARGIN_S, are left out. What the pump did before the table is not known (a rig that was
+    playing a waveform: its flow decays through the lead-in rest), so the flow the model
+    predicts from rest is right only once that rest has let it die out. Compared over the rest,
+    the decay (absent from the prediction) moved the correlation's start through the twin graph
+    by a whole sample (onto the bound of the mark's sample) and its peak from 0.94 to 0.57."""
+    driven = np.flatnonzero(np.asarray(table) != 0.0)
+    if driven.size == 0:
+        raise IdentificationError("the programme table never drives the pump (all duty 0)")
+    return max(int(driven[0]) - round(LEAD_MARGIN_S * rate_hz), 0)
+
+
 MARK_WITHIN_S = 0.05
 """A sync mark this close to the correlation's start is the programme's start (the correlation
 is good to a few ms; marks of other periods are a period away)."""
@@ -138,7 +158,8 @@ def line_up(
     # edges locate the start best: compare rates of change, both low-passed to 20 Hz
     sos = signal.butter(2, min(20.0, 0.4 * rate_hz), fs=rate_hz, output="sos")
     measured = np.diff(signal.sosfiltfilt(sos, flow))
-    template = np.diff(signal.sosfiltfilt(sos, predicted_flow(model, table, rate_hz, sensor)))
+    skip = driven_from(table, rate_hz)  # the template's first sample is table sample `skip`
+    template = np.diff(signal.sosfiltfilt(sos, predicted_flow(model, table, rate_hz, sensor)))[skip:]
     rate = 1.0
     for _ in range(MAX_ITERATIONS):
         stretched = _stretched(template, rate)
@@ -160,7 +181,7 @@ def line_up(
         (x0, y0), (x1, y1) = points
         residual = (y1 - y0) / (x1 - x0)
         rate *= residual
-        offset = y0 - x0 * residual  # flow sample of the programme's first sample
+        offset = y0 - x0 * residual - skip * rate  # flow sample of the programme's first sample
         if abs(residual - 1.0) * stretched.size < 0.5:  # the last third within half a sample
             break
     if abs(rate - 1.0) > MAX_CLOCK_ERROR:
@@ -169,16 +190,19 @@ def line_up(
             f"beyond the +-{1e6 * MAX_CLOCK_ERROR:.0f} ppm a Mega's resonator may be off"
         )
     near = [m for m in marks if abs(m - offset) <= MARK_WITHIN_S * rate_hz]
+    mark = None
     if near:  # the mark is the first flow sample at or after the start: the start is in the sample before
         mark = int(min(near, key=lambda m: abs(m - offset)))
         stretched = _stretched(template, rate)
-        lag = _best_lag(measured, stretched, mark - 1, mark)[0]
-        offset = float(np.clip(_peak_between_samples(measured, stretched, lag), mark - 1.0, mark))
+        lead = skip * rate  # flow samples from the programme's first sample to the template's
+        lag = _best_lag(measured, stretched, int(np.floor(mark - 1 + lead)), int(np.ceil(mark + lead)))[0]
+        between = _peak_between_samples(measured, stretched, lag) - lead
+        offset = float(np.clip(between, mark - 1.0, mark))
     index = np.floor((np.arange(flow.size) - offset) / rate + 1e-9).astype(int)  # in force
     inside = (index >= 0) & (index < table.size)
     duty = np.zeros(flow.size)
     duty[inside] = table[index[inside]]
-    return Alignment(duty, float(offset), float(rate), correlation)
+    return Alignment(duty, float(offset), float(rate), correlation, mark)
 
 
 SINC_HALF_WIDTH = 16
