@@ -74,13 +74,14 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
         monitor = GraphMonitor(node_name="reidentify_twin_monitor")
         try:
             graph.start()
-            assert monitor.wait_for_periods(3, 240.0), graph.log("run_to_run_supervisor")[-3000:]
+            # the pump plays the ILC's waveform when the call comes: its decay runs into the rest
+            assert monitor.wait_for_periods(2, 240.0), graph.log("run_to_run_supervisor")[-3000:]
             answer = call_reidentify(600.0)
             before = len(monitor.metrics)
             # the periods the programme cut come first, unscored (how many depends on when the
-            # chain started), then the restart's transient: wait for what is checked, 4 learned
+            # chain started), then the restart's transient: wait for what is checked, 2 learned
             monitor.wait_for_periods(before + 1000, 240.0, abort=lambda: sum(
-                row.get("learned") == 1.0 for row in monitor.metrics[before:]) >= 4)
+                row.get("learned") == 1.0 for row in monitor.metrics[before:]) >= 2)
             after = list(monitor.metrics[before:])
         finally:
             monitor.close()
@@ -103,4 +104,4 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
         assert abs(100.0 * (through[name] / reference[name] - 1.0)) <= goal, (name, through, reference)
     learned = [row for row in after if row.get("learned") == 1.0]
     print("after:", [round(row["mean_pct"], 3) for row in after])
-    assert len(learned) >= 4 and learned[3]["mean_pct"] < 1.0, after
+    assert len(learned) >= 2 and all(row["mean_pct"] < 1.0 for row in learned), after
