@@ -125,7 +125,7 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
         flow_t, flow, table = read_flow_and_table(args.from_bag, args.namespace)
         sensor = known_sensor(args)
         t, duty, flow = trim_to_programme(*lined_up(table, flow_t, flow, sensor=sensor))
-        return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor)
+        return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor, free_timing=True)
     if record.duty.size == 0:
         raise IdentificationError(
             f"{args.from_bag}: no `duty_applied` samples: cannot line the flow up with the input"
@@ -143,7 +143,8 @@ def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> Identi
     sensor = known_sensor(args)
     t, duty, flow = collect_from_graph(config, args.rate_hz, args.namespace or "", args.timeout_s,
                                        ProgressPrinter(args.quiet, "lab"), sensor)
-    return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor)
+    # lined up by cross-correlation: the start's fraction and the clock rate are fitted with the model
+    return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor, free_timing=True)
 
 
 def collect_from_graph(
@@ -393,6 +394,9 @@ def summary(result: IdentificationResult) -> str:
                  f"{rep['static_fit']['weighted_rms_residual_lpm']:.2g} l/min")
     lines.append(f"  frequency fit: {ff['magnitude_rms_db']:.2f} dB, {ff['phase_rms_deg']:.1f} deg RMS over "
                  f"{ff['band_low_hz']:.2g}-{ff['band_high_hz']:.2g} Hz ({ff['points']} coherent points)")
+    if rep.get("timing"):
+        lines.append(f"  lining-up fitted with the model: the flow read {rep['timing']['late_samples_mid']:+.2f} "
+                     f"samples late at the step data's middle, {rep['timing']['rate_error_ppm']:+.1f} ppm rate")
     criterion = selection["criterion"]
     tau = selection["residual_correlation_time"]
     lines.append(f"  candidates ({criterion.upper()} difference to the chosen; F-test p-value of the smaller "

@@ -14,7 +14,8 @@ matched the helper's readers never arrives. A pump that reports every sample giv
 itself (`programme_start`, exact); a rig's programme is lined up with the flow as `identify`
 does (cross-correlation, the sync mark, the flow read on the programme's grid:
 cli.identify.lined_up). Then it is fitted by core.identification's fit_from_data with the
-supervisor's known sensor taken out. The supervisor then adopts the model (its parameters, a
+supervisor's known sensor taken out (a lined-up programme with its start's fraction and clock
+rate fitted too, `free_timing`). The supervisor then adopts the model (its parameters, a
 controller rebuilt from rest: the programme ends with the pump standing) and publishes it on
 `model`.
 """
@@ -190,7 +191,8 @@ class GraphIdentification:
         else:
             t, u, q = lined_up_at_marks(table, flow_t, flow_lpm, marks_s, sensor, rate_hz)
         self.last_sample_s = float(flow_t.max())
-        result = fit_from_data(t, u, q, config, model.actuator, model.input_full_scale_counts, sensor)
+        result = fit_from_data(t, u, q, config, model.actuator, model.input_full_scale_counts, sensor,
+                               free_timing=window[0] is None)  # lined up: its start and rate fitted too
         return result, f"identified from {t.size} samples ({t.size / rate_hz:.1f} s of programme)"
 
     @staticmethod

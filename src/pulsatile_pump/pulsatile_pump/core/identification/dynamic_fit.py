@@ -10,7 +10,16 @@ model at 1 kHz without biasing the damping:
   3. unknown initial conditions: an output offset and the n initial filter states enter
      the output linearly and are eliminated at every evaluation (variable projection);
   4. a known sensor filter (sensor_model.py) is cascaded with the model when it is simulated,
-     so the fitted P(s) is the plant before the sensor.
+     so the fitted P(s) is the plant before the sensor;
+  5. with `free_timing` (a flow lined up with the programme by alignment.line_up, not recorded
+     on the input's clock) the lining-up's residual error is fitted too: the flow at programme
+     sample j was read tau_j = eps + delta (j - j_c) samples late (eps: the start's fraction,
+     delta: the clock rate's error, j_c the record's middle), so the data are
+     x(j + tau_j) = x(j) + tau_j x'(j) to first order (|tau| of a sample or two, x smooth over
+     it: the plant's and the sensor's low-pass). x' is the response of s G(s) to the same
+     input, exact for the ZOH input like x itself; eps and delta enter linearly and are
+     eliminated with the offset and the initial states. A zero b1 s is to first order the same
+     shift as eps: with the timing free a zero is kept only where it does more than shift.
 Stability is enforced by the parametrisation (structure.py): every parameter vector is a
 stable model; `check_fit` refuses what is still untrustworthy.
 """
@@ -52,7 +61,8 @@ class OutputErrorProblem:
     """
 
     def __init__(self, u_counts: np.ndarray, x_counts: np.ndarray, weights: np.ndarray, rate_hz: float,
-                 structure: Structure, block: int | None = None, sensor: SensorFilter | None = None):
+                 structure: Structure, block: int | None = None, sensor: SensorFilter | None = None,
+                 free_timing: bool = False):
         u = np.asarray(u_counts, dtype=float)
         x = np.asarray(x_counts, dtype=float)
         w = np.asarray(weights, dtype=float)
@@ -67,12 +77,24 @@ class OutputErrorProblem:
         self.sensor = sensor
         self.u_ref = float(self.u[0])
         self.evaluations = 0
+        self.free_timing = free_timing
+        centre = (np.arange(self.u.size) * self.block + 0.5 * (self.block - 1))  # full-rate sample
+        self.programme_index = centre - 0.5 * (self.u.size * self.block - 1)  # j - j_c
 
-    def discrete(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def timing_parameters(self) -> int:
+        """Linear nuisance parameters of the lining-up (eps, delta) in the fit: 2 or 0."""
+        return 2 if self.free_timing else 0
+
+    def continuous(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(numerator, denominator) in s of what is simulated: the model, the known sensor after it."""
         numerator, denominator = polynomials(self.structure, theta)
         if self.sensor is not None:
             numerator, denominator = self.sensor.cascade(numerator, denominator)
-        return zoh_discretise(numerator, denominator, self.dt, self.block)
+        return numerator, denominator
+
+    def discrete(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return zoh_discretise(*self.continuous(theta), self.dt, self.block)
 
     def simulate(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(forced response to u - u(0) from rest, basis of offset and initial-state responses).
@@ -86,14 +108,33 @@ class OutputErrorProblem:
         impulse = np.zeros(self.u.size + order)
         impulse[0] = 1.0
         modes = signal.lfilter([1.0], a, impulse)
-        basis = np.empty((self.u.size, order + 1))
+        basis = np.empty((self.u.size, order + 1 + self.timing_parameters))
         basis[:, 0] = 1.0
         for j in range(order):
             basis[:, j + 1] = modes[order - j:order - j + self.u.size]
+        if self.free_timing:  # x'(j) per sample: s G(s) for the same input; then (j - j_c) x'(j)
+            numerator, denominator = self.continuous(theta)
+            b_rate, a_rate = zoh_discretise(np.append(numerator, 0.0) * self.dt, denominator, self.dt, self.block)
+            slope = signal.lfilter(b_rate, a_rate, self.u - self.u_ref)
+            basis[:, order + 1] = slope
+            basis[:, order + 2] = slope * self.programme_index
         return forced, basis
 
     def solve(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(weighted residuals, fitted model output) with offset and initial state eliminated."""
+        residual, model, _ = self.project(theta)
+        return residual, model
+
+    def timing(self, theta: np.ndarray) -> dict[str, float]:
+        """The lining-up's error the fit found: the flow read eps samples late at the record's middle,
+        delta_ppm more per million samples (the programme's clock against the flow's); {} when not free."""
+        if not self.free_timing:
+            return {}
+        coef = self.project(theta)[2]
+        return {"late_samples_mid": float(coef[-2]), "rate_error_ppm": float(1e6 * coef[-1])}
+
+    def project(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(weighted residuals, model output, linear coefficients: offset, initial states, eps, delta)."""
         self.evaluations += 1
         forced, basis = self.simulate(theta)
         target = (self.x - forced) * self.w
@@ -105,7 +146,7 @@ class OutputErrorProblem:
         gram[np.diag_indices_from(gram)] += 1e-12
         coef = np.linalg.solve(gram, weighted_basis.T @ target)
         model = forced + basis @ (coef / scale)
-        return (self.x - model) * self.w, model
+        return (self.x - model) * self.w, model, coef / scale
 
     def profile_cost(self, theta: np.ndarray) -> tuple[float, float]:
         """(weighted residual sum of squares, DC gain) with the gain eliminated too: for start scans."""
@@ -171,6 +212,8 @@ class DynamicFit:
     start: str = ""
     covariance_theta: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     weighted_residuals: np.ndarray = field(default_factory=lambda: np.zeros(0))  # of the fitted samples
+    timing: dict[str, float] = field(default_factory=dict)
+    """The lining-up's error fitted with the model (OutputErrorProblem.timing; {}: not free)."""
 
     @property
     def poles(self) -> np.ndarray:
@@ -178,8 +221,9 @@ class DynamicFit:
 
     @property
     def n_free(self) -> int:
-        """All estimated numbers: transfer function plus offset and initial states."""
-        return self.structure.n_parameters + 1 + self.structure.poles
+        """All estimated numbers: transfer function plus offset and initial states (and the
+        lining-up's start and rate when they were free)."""
+        return self.structure.n_parameters + 1 + self.structure.poles + len(self.timing)
 
     def criterion(self, name: str, correlation_time: float = 1.0) -> float:
         """AIC or BIC for Gaussian errors of unknown variance, with `correlation_time` samples per
@@ -202,8 +246,10 @@ def fit_structure(
     starts: tuple[str, ...] = ("scan", "arx", "naive"),
     warm: DynamicFit | None = None,
     sensor: SensorFilter | None = None,
+    free_timing: bool = False,
 ) -> DynamicFit:
-    """Output-error fit of one structure from each start; keeps the best.
+    """Output-error fit of one structure from each start; keeps the best (`free_timing`: the
+    lining-up's start and rate fitted too, OutputErrorProblem).
 
     Starts: the smaller candidate's fit (`warm`) when given; the resonance scan when the
     structure has a pair the warm start lacks; 'arx' and 'naive' only when neither applies.
@@ -212,7 +258,8 @@ def fit_structure(
     resonance explains all but a small share of the residual, and only the comparison of
     the starts' costs finds the one that has it.
     """
-    problem = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, sensor=sensor)
+    problem = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, sensor=sensor,
+                                 free_timing=free_timing)
     initial: list[tuple[str, np.ndarray]] = []
     if warm is not None:
         initial.append((f"warm from {warm.structure.label}", embed(warm, structure)))
@@ -242,11 +289,12 @@ def fit_structure(
     assert best is not None
     cost, solution, start_name = best
     theta = solution.x
-    full_rate = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, block=1, sensor=sensor)
+    full_rate = OutputErrorProblem(u_counts, x_counts, weights, rate_hz, structure, block=1, sensor=sensor,
+                                   free_timing=free_timing)
     _, model = full_rate.solve(theta)
     n = problem.x.size
     jac = solution.jac
-    dof = max(n - structure.n_parameters - 1 - structure.poles, 1)
+    dof = max(n - structure.n_parameters - 1 - structure.poles - problem.timing_parameters, 1)
     scale = cost / dof
     try:
         covariance = np.linalg.inv(jac.T @ jac) * scale
@@ -261,7 +309,7 @@ def fit_structure(
     return DynamicFit(
         structure, theta, numerator, denominator, describe(structure, theta), std, cost, n, model,
         problem.evaluations, fit_percent, bool(solution.success), str(solution.message), start_name,
-        covariance, np.asarray(solution.fun, dtype=float),
+        covariance, np.asarray(solution.fun, dtype=float), problem.timing(theta),
     )
 
 

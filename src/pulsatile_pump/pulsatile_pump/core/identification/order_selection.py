@@ -138,8 +138,10 @@ def select_order(
     strong_evidence: float = 6.0,
     max_evaluations: int = 200,
     sensor: SensorFilter | None = None,
+    free_timing: bool = False,
 ) -> OrderSelection:
-    """Fit every candidate and choose by the criterion under a common noise model (module docstring)."""
+    """Fit every candidate and choose by the criterion under a common noise model (module docstring);
+    `free_timing`: each with the lining-up's start and rate (dynamic_fit.OutputErrorProblem)."""
     fits: list[DynamicFit] = []
     failures: dict[str, str] = {}
     for poles, zeros in sorted(set(candidates)):
@@ -148,7 +150,7 @@ def select_order(
         warm = min(smaller, key=lambda f: f.residual_sum_squares) if smaller else None
         try:
             fit = fit_structure(u_counts, x_counts, weights, rate_hz, structure, max_evaluations, warm=warm,
-                                sensor=sensor)
+                                sensor=sensor, free_timing=free_timing)
         except (ValueError, np.linalg.LinAlgError) as exc:
             failures[structure.label] = str(exc)
             continue

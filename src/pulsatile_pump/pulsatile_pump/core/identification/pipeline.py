@@ -120,8 +120,14 @@ def fit_experiment(
     actuator: Actuator | None = None,
     name: str = "identified",
     sensor: SensorDynamics | None = None,
+    free_timing: bool = False,
 ) -> IdentificationResult:
-    """Fit the Wiener model to a segmented experiment (with a known sensor: the plant before it)."""
+    """Fit the Wiener model to a segmented experiment (with a known sensor: the plant before it).
+
+    `free_timing`: the flow was lined up with the programme (alignment.line_up, a rig whose flow
+    and input are on two clocks), so the lining-up's remaining start fraction and clock-rate error
+    are fitted with every candidate (dynamic_fit.OutputErrorProblem) and the structure is chosen
+    on the data lined up as well as they tell; report["timing"] gives what was found."""
     config = config or IdentificationConfig()
     rate = data.sample_rate_hz
     timings: dict[str, float] = {}
@@ -147,7 +153,7 @@ def fit_experiment(
     w = virtual_flow_weights(static, flow, noise_lpm, rate)
     selection = select_order(
         u, x, w, rate, config.candidates, config.order_criterion, config.order_strong_evidence,
-        config.max_evaluations, sensor_filter(sensor, rate),
+        config.max_evaluations, sensor_filter(sensor, rate), free_timing,
     )
     dynamics = selection.chosen
     check_fit(dynamics, rate, config.max_relative_std)
@@ -168,6 +174,7 @@ def fit_experiment(
     steps = StepData(data.t_s[window], u, x, w, dynamics.model_x_counts)
     report = build_report(model, static, dynamics, selection, frequency, data, noise_lpm, timings)
     report["sensor"] = None if sensor is None else sensor.to_parameters("")
+    report["timing"] = dict(dynamics.timing) or None
     return IdentificationResult(
         model, report, data, static, dynamics, selection, steps, frequency, timings, sensor
     )
@@ -244,9 +251,10 @@ def fit_from_data(
     actuator: Actuator | None = None,
     input_full_scale_counts: float = 255.0,
     sensor: SensorDynamics | None = None,
+    free_timing: bool = False,
 ) -> IdentificationResult:
     """Fit a recording of the programme (uniform samples: time s, applied duty, flow l/min);
-    `sensor` as in identify_rig."""
+    `sensor` as in identify_rig; `free_timing` as in fit_experiment (a lined-up recording)."""
     config = config or IdentificationConfig()
     data = segment_recording(t_s, duty, flow_lpm, config, input_full_scale_counts)
-    return fit_experiment(data, config, actuator, sensor=sensor)
+    return fit_experiment(data, config, actuator, sensor=sensor, free_timing=free_timing)
