@@ -128,6 +128,7 @@ def identification_through_twin(seed: int, ppm: float = 0.0) -> dict:
     names = ("dc_gain", "slow_pole_rad_s", "resonance_hz", "damping")
     a, b = run.report["parameters"], core.dynamics.parameters
     line = next((x for x in run.stderr.splitlines() if "lined up with the flow" in x), "")
+    selection = run.report["order_selection"]
     return {
         "firmware_clock_error_ppm": ppm,
         "structure": [run.report["order_selection"]["verdict"].split(":")[0], core.dynamics.structure.label],
@@ -137,6 +138,8 @@ def identification_through_twin(seed: int, ppm: float = 0.0) -> dict:
                                                  float(core.model.steady_flow(np.array([d]))[0])]
                                     for d in (0.2, 0.4, 0.6, 0.8)},
         "alignment": line.removeprefix("identify: "),
+        "timing_fitted": run.report.get("timing"),  # the lining-up's error fitted with the model
+        "candidates_bic": {row["structure"]: row["difference"] for row in selection["candidates"]},
         "play_once": run.bridge_status.get("play_once"),
         "chain_underruns": run.bridge_status.get("chain_underruns"),
         "wall_s": run.wall_s,
@@ -175,7 +178,8 @@ def summarise(periods: int, seed: int, results: str, core_measured: np.ndarray, 
             print(f"identify through the firmware failed: {ident['error']}")
             continue
         print(f"identify through the firmware ({ident['firmware_clock_error_ppm']:+g} ppm) vs identify_rig "
-              f"({ident['structure']}; {ident['alignment']}; {ident['wall_s']:.0f} s wall):")
+              f"({ident['structure']}; {ident['alignment']}; fitted timing {ident.get('timing_fitted')}; "
+              f"BIC {ident.get('candidates_bic')}; {ident['wall_s']:.0f} s wall):")
         for name, diff in ident["difference_percent"].items():
             print(f"  {name:>16} twin {ident['twin'][name]:10.4f}  core "
                   f"{ident['core_identify_rig'][name]:10.4f}  {diff:+6.2f} %")

@@ -32,7 +32,8 @@ def recording(tmp_path_factory):
     table, _ = programme_table(config, RATE_HZ)
     played = np.concatenate([np.zeros(LEAD_IN), table, np.zeros(LEAD_IN)])
     b, a = zoh_discretise(np.array(model.numerator), np.array(model.denominator), 1.0 / RATE_HZ)
-    flow = model.nonlinearity.physical_flow(signal.lfilter(b, a, model.counts_from_duty(model.actuator.quantise(played))))
+    counts = model.counts_from_duty(model.actuator.quantise(played))
+    flow = model.nonlinearity.physical_flow(signal.lfilter(b, a, counts))
     flow = flow + np.random.default_rng(3).normal(0.0, NOISE_LPM, flow.size)
     return config, table, np.arange(flow.size) / RATE_HZ, flow
 

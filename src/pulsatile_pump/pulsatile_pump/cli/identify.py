@@ -395,8 +395,10 @@ def summary(result: IdentificationResult) -> str:
     lines.append(f"  frequency fit: {ff['magnitude_rms_db']:.2f} dB, {ff['phase_rms_deg']:.1f} deg RMS over "
                  f"{ff['band_low_hz']:.2g}-{ff['band_high_hz']:.2g} Hz ({ff['points']} coherent points)")
     if rep.get("timing"):
-        lines.append(f"  lining-up fitted with the model: the flow read {rep['timing']['late_samples_mid']:+.2f} "
-                     f"samples late at the step data's middle, {rep['timing']['rate_error_ppm']:+.1f} ppm rate")
+        timing = rep["timing"]
+        lines.append(f"  lining-up fitted with the model: the flow read {timing['late_samples_mid']:+.2f} "
+                     f"+- {timing['late_std_samples']:.2f} samples late at the step data's middle, rate "
+                     f"{timing['rate_error_ppm']:+.0f} +- {timing['rate_std_ppm']:.0f} ppm")
     criterion = selection["criterion"]
     tau = selection["residual_correlation_time"]
     lines.append(f"  candidates ({criterion.upper()} difference to the chosen; F-test p-value of the smaller "

@@ -114,8 +114,9 @@ class OutputErrorProblem:
             basis[:, j + 1] = modes[order - j:order - j + self.u.size]
         if self.free_timing:  # x'(j) per sample: s G(s) for the same input; then (j - j_c) x'(j)
             numerator, denominator = self.continuous(theta)
-            b_rate, a_rate = zoh_discretise(np.append(numerator, 0.0) * self.dt, denominator, self.dt, self.block)
-            slope = signal.lfilter(b_rate, a_rate, self.u - self.u_ref)
+            b_slope, a_slope = zoh_discretise(np.append(numerator, 0.0) * self.dt, denominator, self.dt,
+                                              self.block)
+            slope = signal.lfilter(b_slope, a_slope, self.u - self.u_ref)
             basis[:, order + 1] = slope
             basis[:, order + 2] = slope * self.programme_index
         return forced, basis
@@ -127,11 +128,23 @@ class OutputErrorProblem:
 
     def timing(self, theta: np.ndarray) -> dict[str, float]:
         """The lining-up's error the fit found: the flow read eps samples late at the record's middle,
-        delta_ppm more per million samples (the programme's clock against the flow's); {} when not free."""
+        delta_ppm more per million samples (the programme's clock against the flow's), and their
+        standard errors given the transfer function; {} when not free."""
         if not self.free_timing:
             return {}
-        coef = self.project(theta)[2]
-        return {"late_samples_mid": float(coef[-2]), "rate_error_ppm": float(1e6 * coef[-1])}
+        residual, _, coef = self.project(theta)
+        # standard errors given the transfer function (the linear least squares' covariance)
+        weighted = self.simulate(theta)[1] * self.w[:, None]
+        scale = np.linalg.norm(weighted, axis=0)
+        scale[scale == 0.0] = 1.0
+        try:
+            inverse = np.linalg.inv((weighted / scale).T @ (weighted / scale))
+        except np.linalg.LinAlgError:
+            inverse = np.full((scale.size, scale.size), np.inf)
+        variance = float(residual @ residual) / max(residual.size - scale.size, 1)
+        std = np.sqrt(np.abs(np.diag(inverse)) * variance) / scale
+        return {"late_samples_mid": float(coef[-2]), "rate_error_ppm": float(1e6 * coef[-1]),
+                "late_std_samples": float(std[-2]), "rate_std_ppm": float(1e6 * std[-1])}
 
     def project(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(weighted residuals, model output, linear coefficients: offset, initial states, eps, delta)."""
@@ -223,7 +236,7 @@ class DynamicFit:
     def n_free(self) -> int:
         """All estimated numbers: transfer function plus offset and initial states (and the
         lining-up's start and rate when they were free)."""
-        return self.structure.n_parameters + 1 + self.structure.poles + len(self.timing)
+        return self.structure.n_parameters + 1 + self.structure.poles + (2 if self.timing else 0)
 
     def criterion(self, name: str, correlation_time: float = 1.0) -> float:
         """AIC or BIC for Gaussian errors of unknown variance, with `correlation_time` samples per
