@@ -38,6 +38,8 @@ def through_twin(firmware_built, tmp_path_factory):
         run = identify_through_twin(work, config, ["--seed", str(SEED)])
     print(f"identify through the twin: {run.wall_s:.0f} s wall; {run.report['structure']}")
     print(*(x for x in run.stderr.splitlines() if "lined up" in x), sep="\n")
+    print(f"lining-up fitted with the model: {run.report.get('timing')}; BIC differences "
+          f"{ {r['structure']: round(r['difference'], 1) for r in run.report['order_selection']['candidates']} }")
     return run, config
 
 
@@ -78,6 +80,8 @@ def test_model_through_the_firmware_matches_identify_rig(through_twin):
         assert abs(100.0 * (through[name] - reference) / reference) <= goal, (name, through[name], reference)
     # the structure as identify_rig's: the DAQ samples a fraction of a PWM period after its start,
     # a lead the fit took for a zero until identify read the flow on the programme's grid
+    # and the lining-up's remaining start fraction and clock rate fitted with it (free_timing)
+    assert report["timing"] is not None
     assert report["structure"] == core.report["structure"], (report["structure"], core.report["structure"])
     model = PumpModel.load(run.model_file)
     duty = np.array([0.2, 0.4, 0.6, 0.8])

@@ -91,6 +91,7 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
     assert answer is not None and answer.success, (answer, log[-3000:])
     line = next(x for x in log.splitlines() if "lined up with the flow" in x)
     print(line)
+    print(answer.message)  # with the lining-up's start and rate fitted with the model
     assert "at a sync mark" in line, line
     params = flatten(next(iter(yaml.safe_load(answer.model_yaml).values()))["ros__parameters"])
     model = PumpModel.from_parameters(params)

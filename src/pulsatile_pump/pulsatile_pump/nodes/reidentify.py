@@ -193,7 +193,10 @@ class GraphIdentification:
         self.last_sample_s = float(flow_t.max())
         result = fit_from_data(t, u, q, config, model.actuator, model.input_full_scale_counts, sensor,
                                free_timing=window[0] is None)  # lined up: its start and rate fitted too
-        return result, f"identified from {t.size} samples ({t.size / rate_hz:.1f} s of programme)"
+        timing = result.report.get("timing")
+        fitted = "" if not timing else (f"; lining-up fitted with the model: {timing['late_samples_mid']:+.2f} "
+                                        f"samples late, {timing['rate_error_ppm']:+.0f} ppm")
+        return result, f"identified from {t.size} samples ({t.size / rate_hz:.1f} s of programme){fitted}"
 
     @staticmethod
     def _spin(executor: SingleThreadedExecutor, done: threading.Event) -> None:
