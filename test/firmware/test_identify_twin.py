@@ -38,8 +38,9 @@ def through_twin(firmware_built, tmp_path_factory):
         run = identify_through_twin(work, config, ["--seed", str(SEED)])
     print(f"identify through the twin: {run.wall_s:.0f} s wall; {run.report['structure']}")
     print(*(x for x in run.stderr.splitlines() if "lined up" in x), sep="\n")
+    candidates = run.report["order_selection"]["candidates"]
     print(f"lining-up fitted with the model: {run.report.get('timing')}; BIC differences "
-          f"{ {r['structure']: round(r['difference'], 1) for r in run.report['order_selection']['candidates']} }")
+          f"{ {row['structure']: round(row['difference'], 1) for row in candidates} }")
     return run, config
 
 
