@@ -194,8 +194,9 @@ class GraphIdentification:
         result = fit_from_data(t, u, q, config, model.actuator, model.input_full_scale_counts, sensor,
                                free_timing=window[0] is None)  # lined up: its start and rate fitted too
         timing = result.report.get("timing")
-        fitted = "" if not timing else (f"; lining-up fitted with the model: {timing['late_samples_mid']:+.2f}"
-                                        f" samples late, {timing['rate_error_ppm']:+.0f} ppm")
+        fitted = "" if not timing else (f"; lining-up fitted with the model: the flow read "
+                                        f"{timing['late_samples_mid']:+.2f} samples late, "
+                                        f"{timing['rate_error_ppm']:+.0f} ppm")
         return result, f"identified from {t.size} samples ({t.size / rate_hz:.1f} s of programme){fitted}"
 
     @staticmethod
