@@ -8,32 +8,24 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from pulsatile_pump.core.identification import IdentificationConfig, fit_from_data, programme_table
-from pulsatile_pump.core.identification.alignment import Alignment, on_programme_grid
-from pulsatile_pump.core.identification.discretisation import zoh_discretise
+from pulsatile_pump.core.identification.alignment import Alignment, on_programme_grid, predicted_flow
 from pulsatile_pump.core.identification.programme import trim_idle
 from pulsatile_pump.core.model import PumpModel
 from pulsatile_pump.core.paths import config_file
 from pulsatile_pump.testing.short_programme import write_short_programme
-from scipy import signal
 
-RATE_HZ = 1000.0
-LEAD_IN = 1000
-NOISE_LPM = 0.003
-LATE_SAMPLES = 0.4
-RATE_ERROR_PPM = 40.0
+RATE_HZ, LEAD_IN, NOISE_LPM = 1000.0, 1000, 0.003
+LATE_SAMPLES, RATE_ERROR_PPM = 0.4, 40.0
+"""What the reading puts in: the start 0.4 of a sample late, the rate 40 ppm off."""
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     """(config, table, t s, flow l/min): the paper's plant on the programme's own grid, noisy."""
-    path = write_short_programme(tmp_path_factory.mktemp("timing") / "identification.yaml")
-    config = IdentificationConfig.load(path)
-    model = PumpModel.load(config_file("model.yaml"))
+    config = IdentificationConfig.load(write_short_programme(tmp_path_factory.mktemp("timing") / "id.yaml"))
     table, _ = programme_table(config, RATE_HZ)
     played = np.concatenate([np.zeros(LEAD_IN), table, np.zeros(LEAD_IN)])
-    b, a = zoh_discretise(np.array(model.numerator), np.array(model.denominator), 1.0 / RATE_HZ)
-    counts = model.counts_from_duty(model.actuator.quantise(played))
-    flow = model.nonlinearity.physical_flow(signal.lfilter(b, a, counts))
+    flow = predicted_flow(PumpModel.load(config_file("model.yaml")), played, RATE_HZ)
     flow = flow + np.random.default_rng(3).normal(0.0, NOISE_LPM, flow.size)
     return config, table, np.arange(flow.size) / RATE_HZ, flow
 
