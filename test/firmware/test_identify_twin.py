@@ -12,12 +12,10 @@ zeros). Timing is the firmware's simulated clock.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 import simharness
-from twin_helpers import twin_domain
+from twin_helpers import core_identification, twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
 
@@ -40,6 +38,9 @@ def through_twin(firmware_built, tmp_path_factory):
         run = identify_through_twin(work, config, ["--seed", str(SEED)])
     print(f"identify through the twin: {run.wall_s:.0f} s wall; {run.report['structure']}")
     print(*(x for x in run.stderr.splitlines() if "lined up" in x), sep="\n")
+    candidates = run.report["order_selection"]["candidates"]
+    print(f"lining-up fitted with the model: {run.report.get('timing')}; BIC differences "
+          f"{ {row['structure']: round(row['difference'], 1) for row in candidates} }")
     return run, config
 
 
@@ -69,22 +70,19 @@ def test_identify_lines_the_programme_up_at_the_sync_edge(through_twin):
 
 
 def test_model_through_the_firmware_matches_identify_rig(through_twin):
-    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
     from pulsatile_pump.core.model import PumpModel
-    from pulsatile_pump.twin.config import TwinConfig
 
     run, config = through_twin
     report = run.report
-    twin = TwinConfig.load()
-    rig = twin.rig()
-    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
-    core = identify_rig(rig, IdentificationConfig.load(config), sensor=rig.config.sensor)
+    core = core_identification(config, SEED)
     through = report["parameters"]
     for name, goal in GOALS_PERCENT.items():
         reference = core.dynamics.parameters[name]
         assert abs(100.0 * (through[name] - reference) / reference) <= goal, (name, through[name], reference)
     # the structure as identify_rig's: the DAQ samples a fraction of a PWM period after its start,
     # a lead the fit took for a zero until identify read the flow on the programme's grid
+    # and the lining-up's remaining start fraction and clock rate fitted with it (free_timing)
+    assert report["timing"] is not None
     assert report["structure"] == core.report["structure"], (report["structure"], core.report["structure"])
     model = PumpModel.load(run.model_file)
     duty = np.array([0.2, 0.4, 0.6, 0.8])

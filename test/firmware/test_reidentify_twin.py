@@ -12,12 +12,11 @@ tolerances of it; the learning goes on below 1 % mean on the new model.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 import pytest
 import yaml
-from twin_helpers import twin_domain
+from twin_helpers import core_identification, twin_domain
 
 pytestmark = [pytest.mark.firmware, pytest.mark.ros, pytest.mark.slow]
 
@@ -59,17 +58,11 @@ def call_reidentify(timeout_s: float):
         rclpy.try_shutdown(context=context)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "open defect (issue 13): in the running twin graph the reidentify service lined the programme "
-    "up by cross-correlation (correlation 0.58, start 6.257 s) instead of at the firmware's sync "
-    "mark in 1 of 2 CI trials; identify's own path through the twin (test_identify_twin) holds"))
 def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
     from pulsatile_pump.cli.run_graph import Graph, GraphMonitor, GraphOptions
-    from pulsatile_pump.core.identification import IdentificationConfig, identify_rig
     from pulsatile_pump.core.model import PumpModel
     from pulsatile_pump.core.yaml_io import flatten
     from pulsatile_pump.testing.short_programme import write_short_programme
-    from pulsatile_pump.twin.config import TwinConfig
 
     programme = write_short_programme(tmp_path / "identification.yaml")
     began = time.monotonic()
@@ -81,10 +74,14 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
         monitor = GraphMonitor(node_name="reidentify_twin_monitor")
         try:
             graph.start()
-            assert monitor.wait_for_periods(3, 240.0), graph.log("run_to_run_supervisor")[-3000:]
+            # the pump plays the ILC's waveform when the call comes: its decay runs into the rest
+            assert monitor.wait_for_periods(2, 240.0), graph.log("run_to_run_supervisor")[-3000:]
             answer = call_reidentify(600.0)
             before = len(monitor.metrics)
-            monitor.wait_for_periods(before + 7, 240.0)
+            # the periods the programme cut come first, unscored (how many depends on when the
+            # chain started), then the restart's transient: wait for what is checked, 2 learned
+            monitor.wait_for_periods(before + 1000, 240.0, abort=lambda: sum(
+                row.get("learned") == 1.0 for row in monitor.metrics[before:]) >= 2)
             after = list(monitor.metrics[before:])
         finally:
             monitor.close()
@@ -94,14 +91,12 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
     assert answer is not None and answer.success, (answer, log[-3000:])
     line = next(x for x in log.splitlines() if "lined up with the flow" in x)
     print(line)
+    print(answer.message)  # with the lining-up's start and rate fitted with the model
     assert "at a sync mark" in line, line
     params = flatten(next(iter(yaml.safe_load(answer.model_yaml).values()))["ros__parameters"])
     model = PumpModel.from_parameters(params)
 
-    twin = TwinConfig.load()
-    rig = twin.rig()
-    rig = type(rig)(rig.plant, replace(rig.config, noise_rms_lpm=twin.daq.noise_rms_lpm, seed=SEED))
-    core = identify_rig(rig, IdentificationConfig.load(programme), sensor=rig.config.sensor)
+    core = core_identification(programme, SEED)
     assert (len(model.numerator), len(model.denominator)) == (len(core.model.numerator),
                                                                len(core.model.denominator))
     through, reference = characteristics(model), characteristics(core.model)
@@ -110,4 +105,4 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
         assert abs(100.0 * (through[name] / reference[name] - 1.0)) <= goal, (name, through, reference)
     learned = [row for row in after if row.get("learned") == 1.0]
     print("after:", [round(row["mean_pct"], 3) for row in after])
-    assert len(learned) >= 4 and learned[3]["mean_pct"] < 1.0, after
+    assert len(learned) >= 2 and all(row["mean_pct"] < 1.0 for row in learned), after

@@ -125,7 +125,7 @@ def from_bag(args: argparse.Namespace, config: IdentificationConfig) -> Identifi
         flow_t, flow, table = read_flow_and_table(args.from_bag, args.namespace)
         sensor = known_sensor(args)
         t, duty, flow = trim_to_programme(*lined_up(table, flow_t, flow, sensor=sensor))
-        return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor)
+        return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor, free_timing=True)
     if record.duty.size == 0:
         raise IdentificationError(
             f"{args.from_bag}: no `duty_applied` samples: cannot line the flow up with the input"
@@ -143,7 +143,8 @@ def from_graph(args: argparse.Namespace, config: IdentificationConfig) -> Identi
     sensor = known_sensor(args)
     t, duty, flow = collect_from_graph(config, args.rate_hz, args.namespace or "", args.timeout_s,
                                        ProgressPrinter(args.quiet, "lab"), sensor)
-    return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor)
+    # lined up by cross-correlation: the start's fraction and the clock rate are fitted with the model
+    return fit_from_data(t, duty, flow, config, Actuator(), sensor=sensor, free_timing=True)
 
 
 def collect_from_graph(
@@ -315,8 +316,10 @@ def lined_up(
     before it), the flow read at the start of each table sample."""
     rate = float(1.0 / np.median(np.diff(flow_t)))
     aligned = line_up(table, rate, flow, PumpModel.load(config_file("model.yaml")), marks, sensor)
-    start = int(np.ceil(aligned.start - 1e-9))
-    how = "at a sync mark" if start in set(np.asarray(marks).tolist()) else "by cross-correlation"
+    # the mark used, not the start rounded up: a start on the bound of the mark's sample (mark - 1)
+    # was read as found by cross-correlation alone
+    start = aligned.mark if aligned.mark is not None else int(np.ceil(aligned.start - 1e-9))
+    how = "at a sync mark" if aligned.mark is not None else "by cross-correlation"
     print(f"identify: the programme was lined up with the flow: it starts {how} at flow sample {start} "
           f"(t = {flow_t[start]:.4f} s on the flow's clock; {start - aligned.start:.2f} of a sample "
           f"before it), the pump's clock {-aligned.clock_error_ppm:+.0f} ppm against the flow's "
@@ -391,6 +394,11 @@ def summary(result: IdentificationResult) -> str:
                  f"{rep['static_fit']['weighted_rms_residual_lpm']:.2g} l/min")
     lines.append(f"  frequency fit: {ff['magnitude_rms_db']:.2f} dB, {ff['phase_rms_deg']:.1f} deg RMS over "
                  f"{ff['band_low_hz']:.2g}-{ff['band_high_hz']:.2g} Hz ({ff['points']} coherent points)")
+    if rep.get("timing"):
+        timing = rep["timing"]
+        lines.append(f"  lining-up fitted with the model: the flow read {timing['late_samples_mid']:+.2f} "
+                     f"+- {timing['late_std_samples']:.2f} samples late at the step data's middle, rate "
+                     f"{timing['rate_error_ppm']:+.0f} +- {timing['rate_std_ppm']:.0f} ppm")
     criterion = selection["criterion"]
     tau = selection["residual_correlation_time"]
     lines.append(f"  candidates ({criterion.upper()} difference to the chosen; F-test p-value of the smaller "
