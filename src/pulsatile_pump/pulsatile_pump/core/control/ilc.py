@@ -153,6 +153,7 @@ class IterativeLearningController:
             ratio_prior_variance(model, harmonics_hz, law),
             change_prior_variance=np.maximum(ratio_prior_variance(model, harmonics_hz, law),
                                              ratio_prior_variance(model, harmonics_hz, LawSettings())),
+            delay_periods=self.settings.update_delay_periods,
         )
         self.harmonic_hz = bins[self._band]
         actuator = model.actuator
@@ -432,6 +433,7 @@ class IterativeLearningController:
         to publish (the same learned table, corrected for the state it will start in).
         """
         played = self._committed.popleft()
+        self.law.not_learned()
         if self.sensor is not None:
             self._previous_predicted = self.lifted.flow(played, self.start_state)
         self._played(played)

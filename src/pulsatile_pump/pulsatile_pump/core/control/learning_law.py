@@ -49,6 +49,7 @@ steps there from the start instead of measuring g on steps a few % of the error 
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -176,7 +177,7 @@ class HarmonicLearningLaw:
 
     def __init__(self, bins: int, samples: int, settings: LawSettings | None = None,
                  ratio_prior_variance: np.ndarray | None = None, counts_per_relative: float = 1.0,
-                 change_prior_variance: np.ndarray | None = None):
+                 change_prior_variance: np.ndarray | None = None, delay_periods: int = 0):
         self.settings = s = settings or LawSettings()
         self.bins = int(bins)
         self.samples = int(samples)
@@ -200,7 +201,29 @@ class HarmonicLearningLaw:
         # how far a change of the rig may move g (the cap of its moment estimate after an alarm)
         self.change_prior_variance = (self.ratio_prior_variance.copy() if change_prior_variance is None
                                       else np.asarray(change_prior_variance, dtype=float))
-        self._last_step: np.ndarray | None = None  # u: the step taken, in the model's units
+        # the x-steps taken, oldest first: with the update landing D periods late the period
+        # measured next was played with the table of D + 1 updates ago, so the step it shows
+        # (the one paired with its innovation) is the oldest of D + 1, the D after it in flight
+        self.delay_periods = int(delay_periods)
+        self._steps: deque[np.ndarray] = deque(maxlen=self.delay_periods + 1)
+        self._to_flow: Callable[[np.ndarray], np.ndarray] = lambda bins: bins
+        self._pair_next = True  # False after a period not learned: its innovation holds two steps
+
+    @property
+    def _last_step(self) -> np.ndarray | None:
+        """u: the x-step the next measured period shows (played with it, not the one before), or
+        None while no table the law decided has been played."""
+        return self._steps[0] if len(self._steps) == self._steps.maxlen else None
+
+    def _in_flight(self) -> np.ndarray:
+        """The x-steps taken after the table of the measured period was played (summed): the
+        table the law steps from is that much ahead of the one measured."""
+        flight = list(self._steps)[-self.delay_periods:] if self.delay_periods else []
+        return np.sum(flight, axis=0) if flight else np.zeros(self.bins, dtype=complex)
+
+    def rescale_steps(self, factor: np.ndarray) -> None:
+        """The same coefficients' x-steps on another model (x bins times new/old response)."""
+        self._steps = deque((step * factor for step in self._steps), maxlen=self._steps.maxlen)
 
     def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
         """Chi-square and max test on the normalised innovation; True: the rig changed."""
@@ -230,12 +253,19 @@ class HarmonicLearningLaw:
         """
         to_virtual = to_virtual or (lambda bins: bins)
         to_flow = to_flow or (lambda bins: bins)
-        m = np.asarray(measured, dtype=complex)
+        self._to_flow = to_flow
+        # with a late update the caller's m is the played table's error moved on by the steps in
+        # flight on the model (g = 1); the filter runs on the played table's error a = m + I,
+        # whose change from the period before is the one step played in between
+        in_flight = self._in_flight()
+        m = np.asarray(measured, dtype=complex) + (to_flow(in_flight) if self.delay_periods else 0.0)
+        if table_virtual is not None:
+            table_virtual = np.asarray(table_virtual, dtype=complex) - in_flight
         noise = np.maximum(np.asarray(noise, dtype=float), 1e-30)
         if self.prior is None:
             self.prior = np.maximum(np.abs(m) ** 2 - noise, 0.0)
         innovation = m - self.prior_mean
-        if self._last_step is not None:
+        if self._last_step is not None and self._pair_next:
             change = self._update_ratio(to_virtual(innovation), noise / virtual_scale**2)
             self.prior_mean = self.prior_mean - to_flow(change)
             self.prior = (self._posterior + self.process
@@ -247,13 +277,18 @@ class HarmonicLearningLaw:
             self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
             self.ratio_variance = np.maximum(self.ratio_variance, self._change_variance(
                 to_virtual(innovation), explained / virtual_scale**2, table_virtual))
+        self._pair_next = True
         gain = self.prior / (self.prior + noise)
-        estimate = self.prior_mean + gain * innovation  # posterior theta^
+        estimate = self.prior_mean + gain * innovation  # posterior a^ (theta^ without a delay)
         self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
         self._virtual_scale = virtual_scale
         self.last_gain = gain
         self.last_measured = m
-        return estimate
+        if not self.delay_periods:
+            return estimate
+        # theta^: the table stepped from is the played one plus the steps in flight, on the
+        # corrected model (the g^ just measured, not the model's g = 1)
+        return estimate - to_flow(self.ratio * in_flight)
 
     def taken(self, removed: np.ndarray, virtual_step: np.ndarray) -> None:
         """The step the table took: what the corrected model says it removes (flow bins) and
@@ -263,10 +298,31 @@ class HarmonicLearningLaw:
         with var g |x step|^2 more (in flow units); the innovation then measures only what the
         model does not know.
         """
-        self.prior_mean = self._estimate - np.asarray(removed, dtype=complex)
-        self._last_step = np.asarray(virtual_step, dtype=complex)
-        self.prior = (self._posterior + self.process
-                      + self._virtual_scale**2 * self.ratio_variance * np.abs(self._last_step) ** 2)
+        self._steps.append(np.asarray(virtual_step, dtype=complex))
+        self.prior_mean, self.prior = self._estimate, self._posterior
+        self._advance(np.asarray(removed, dtype=complex) if not self.delay_periods else None)
+
+    def not_learned(self) -> None:
+        """A period was played and not learned from: the table moved on by a step of zero; the
+        next innovation holds two played steps and does not measure g. Without a delay the
+        next period plays the same table as the skipped one: nothing to do."""
+        if self.prior is None or not self.delay_periods:
+            return
+        self._steps.append(np.zeros(self.bins, dtype=complex))
+        self._advance(None)
+        self._pair_next = False
+
+    def _advance(self, removed: np.ndarray | None) -> None:
+        """Predict the next measured period's error: minus what its played step removes on the
+        corrected model (removed, else g^ u in flow bins), var g |u|^2 more."""
+        u = self._last_step
+        if u is None:
+            self.prior = self.prior + self.process
+            return
+        self.prior_mean = self.prior_mean - (removed if removed is not None
+                                             else self._to_flow(self.ratio * u))
+        self.prior = (self.prior + self.process
+                      + self._virtual_scale**2 * self.ratio_variance * np.abs(u) ** 2)
 
     def step_factor(self) -> np.ndarray:
         """c_h = conj(g^)/(|g^|^2 + var g): per harmonic, the step that minimises the expected

@@ -122,9 +122,8 @@ def warm_start(
                                                            law.ratio_variance)
         _, law.ratio_prior_variance = rereferenced_ratio(old.model, new.model, f, law.ratio,
                                                          law.ratio_prior_variance)
-        if law._last_step is not None:  # the x-step of the same coefficients on the new model
-            law._last_step = law._last_step * (new.model.frequency_response(f)
-                                               / old.model.frequency_response(f))
+        # the x-steps of the same coefficients on the new model
+        law.rescale_steps(new.model.frequency_response(f) / old.model.frequency_response(f))
         new.law = law
         new.coefficients = old.coefficients.copy()
         new.initial_mean_duty = old.initial_mean_duty
