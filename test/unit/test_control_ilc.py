@@ -195,6 +195,20 @@ def test_resonance_10_percent_away_does_not_diverge(model, factor):
     assert mean[-20:].mean() <= 1.5 * mean[10:30].mean() + 0.1, mean
 
 
+@pytest.mark.parametrize("resonance, gain", [(1.1, 1.0), (0.9, 1.0), (1.0, 0.8), (1.0, 1.2)])
+def test_a_late_update_on_a_rig_the_model_has_not_seen_is_never_worse_than_the_start(model, resonance, gain):
+    """Issue 12 with update_delay_periods = 1 (the Arduino, the realtime sim_pump, the twin):
+    the period measured was played with the table of two updates ago. Paired with that table's
+    step (not the last one taken) and the steps in flight taken on the corrected model, the
+    rig's resonance 10 % off or its gain 20 % off leaves no period above twice the first's
+    (before: resonance x1.1 diverged, 10 % mean error by period 35)."""
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    plant = mismatched_plant(resonance_shifted(base.plant, resonance), gain_factor=gain)
+    controller = IterativeLearningController(model, WAVEFORM, settings=IlcSettings(update_delay_periods=1))
+    mean, _ = error_series(run_closed_loop(SimulatedRig(plant, base.config), controller, 40, delay_periods=1))
+    assert np.all(mean[2:] <= 2.0 * mean[1]), mean
+
+
 @pytest.mark.parametrize("seed", [0, 101, 102])
 def test_four_quadrants_own_error_within_target_from_period_3(model, seed):
     """The controller's own error (the sensor's noise taken out by replaying the duty) meets the
