@@ -12,10 +12,13 @@ first changed period after the step), the error one period's sensor noise can ad
 (`learned_noise_bound`); the bare rule is reported beside it. The ILC takes the law's prior of
 the rig/model ratio from what the identification knows (its parameters' standard errors,
 `identified_uncertainty`); `--ratio-prior settings` runs it with the defaults a hand-written
-model gets (gain +-30 %, resonance +-30 %, damping x3).
+model gets (gain +-30 %, resonance +-30 %, damping x3). `--delay-periods 1` runs the rigs as
+the Arduino, the realtime sim_pump and the twin do (period k's update lands at the boundary
+after k + 1; the ILC with update_delay_periods = 1); the load step then lands under the tables
+in flight.
 
     python -P bench/robustness.py [--rigs 50] [--jobs 2] [--periods 30] [--quadrants 1 4] [--only 3,7]
-                                  [--ratio-prior identified|settings]
+                                  [--ratio-prior identified|settings] [--delay-periods 0..3]
 
 Writes bench/results/robustness.json (keys as the issue lists them).
 """
@@ -136,8 +139,25 @@ def learned_noise_bound(config: RigConfig, controller: IterativeLearningControll
     return float(np.quantile(errors, quantile))
 
 
-def run_rig(task: tuple[int, dict, int, int, str]) -> dict:
-    index, draw, quadrants, periods, ratio_prior = task
+class StepAtPeriod:
+    """A running rig whose plant steps to `after` once `step_at` periods are played: one closed
+    loop over the step, so the tables in flight of a late update (delay_periods) carry over."""
+
+    def __init__(self, rig: SimulatedRig, after: PumpModel, step_at: int):
+        self.rig, self.after, self.left = rig, after, step_at
+
+    def __getattr__(self, name: str):
+        return getattr(self.rig, name)
+
+    def run(self, table: np.ndarray):
+        if self.left == 0:
+            self.rig = changed_rig(self.rig, self.after)
+        self.left -= 1
+        return self.rig.run(table)
+
+
+def run_rig(task: tuple[int, dict, int, int, str, int]) -> dict:
+    index, draw, quadrants, periods, ratio_prior, delay = task
     limit_blas_threads(1)
     base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
     config = config_of(draw)
@@ -158,17 +178,16 @@ def run_rig(task: tuple[int, dict, int, int, str]) -> dict:
     opt_after = constrained_optimum(SimulatedRig(after, quiet), WAVEFORM, spacing_s=0.01, row_step=4,
                                     iterations=10).error.mean_pct
     try:
-        settings = IlcSettings()  # the law's default parameter errors (a model a user wrote down)
+        known = {}  # the law's default parameter errors (a model a user wrote down)
         if ratio_prior == "identified":  # what the identification knows: its standard errors
-            settings = IlcSettings(**identified_uncertainty(identified.report["parameters"],
-                                                            identified.report["std_errors"]))
+            known = identified_uncertainty(identified.report["parameters"], identified.report["std_errors"])
+        settings = IlcSettings(update_delay_periods=delay, **known)
         controller = IterativeLearningController(model, WAVEFORM, settings=settings, sensor=config.sensor)
     except PumpConfigError as exc:
         row.update({"error": str(exc)})
         return row
-    rig = SimulatedRig(before, config)
-    results = run_closed_loop(rig, controller, STEP_AT)
-    results += run_closed_loop(changed_rig(rig, after), controller, periods - STEP_AT)
+    rig = StepAtPeriod(SimulatedRig(before, config), after, STEP_AT)
+    results = run_closed_loop(rig, controller, periods, delay_periods=delay)
     reference = controller.reference_lpm
     measured = np.array([r.error.mean_pct for r in results])
     true = np.array([period_error(r.true_flow_lpm, reference, 1000.0).mean_pct for r in results])
@@ -235,6 +254,8 @@ def main() -> int:
     parser.add_argument("--ratio-prior", choices=["identified", "settings"], default="identified",
                         help="the law's rig/model ratio prior: from the identification's standard errors "
                              "(identified_uncertainty) or the settings' defaults")
+    parser.add_argument("--delay-periods", type=int, default=0, choices=[0, 1, 2, 3],
+                        help="update_delay_periods of the rig and the ILC (1: a rig that does not wait)")
     parser.add_argument("--out", default=str(ROOT / "bench" / "results" / "robustness.json"))
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -242,12 +263,13 @@ def main() -> int:
     draws = [draw_rig(rng, base) for _ in range(args.rigs)]
     chosen = {int(v) for v in args.only.split(",") if v} or set(range(args.rigs))
     out: dict = {"seed": args.seed, "periods": args.periods, "step_at_period": STEP_AT,
-                 "margin_pp": MARGIN_PP, "ratio_prior": args.ratio_prior}
+                 "margin_pp": MARGIN_PP, "ratio_prior": args.ratio_prior,
+                 "delay_periods": args.delay_periods}
     started = time.time()
     with ProcessPoolExecutor(max_workers=max(1, min(args.jobs, 2))) as pool:
         for quadrants, key in ((q, QUADRANT_KEYS[q]) for q in args.quadrants):
             rows = []
-            tasks = [(i, d, quadrants, args.periods, args.ratio_prior)
+            tasks = [(i, d, quadrants, args.periods, args.ratio_prior, args.delay_periods)
                      for i, d in enumerate(draws) if i in chosen]
             for row in pool.map(run_rig, tasks):
                 rows.append(row)
