@@ -19,8 +19,9 @@ The rig's response over the model's, g_h, is a second state per harmonic of the 
 (the plant's output before the map, where it acts harmonic by harmonic): prior CN(1, var) with
 var the largest |g - 1|^2 over the model's stated parameter errors (`ratio_prior_variance`),
 updated from the innovation nu = e - (g - g^) u + v, u the virtual-flow change of the step the
-table took (`taken`): unbiased, as u was decided before e and v; an innovation larger than the
-uncertainty explains is taken as noise of this regression (covariance matching). The caller
+measured period played (`taken`; the last one taken unless the update lands late, below):
+unbiased, as u was decided before e and v; an innovation larger than the uncertainty
+explains is taken as noise of this regression (covariance matching). The caller
 steps on the model corrected by g^ with var g |u|^2 in the cost; the law carries var g |u|^2
 into the next prior of theta.
 
@@ -40,6 +41,27 @@ uncertainty is as large as the change is, not the whole prior (which near a reso
 steps at half the error or less for several periods) and not zero (a g^ re-measured from X and
 held as certain could not be corrected: the per-harmonic model does not hold a change of the
 map exactly).
+
+A late update (D = update_delay_periods: the rig does not wait at the boundary, period k's
+update lands D periods after k + 1): the period measured at update k was played with the table
+decided D + 1 updates earlier, and the table the law steps from is the D steps taken since
+ahead of it. The filter runs on the played table's error a (the caller's m is it moved on by
+the steps in flight on the model, g = 1: a = m + I, I their sum), whose change from the last
+measured period is the one step played in between:
+
+    a(k+1) = a(k) - g u(k-D) + w,   nu = e - (g - g^) u(k-D) + v,
+
+so the ratio is regressed on the step that was played (the step taken last is not in the
+measurement yet: regressed on it, a period that repeated the table read as g = 1 for certain),
+var g |u(k-D)|^2 enters
+the next prior, and the change detector tests the same innovation. The error left to remove is
+theta^ = a^ - g^ I: the steps in flight on the corrected model. Per harmonic, with full steps,
+x(k+1) = (1 - rho) x(k-D) + r/g^, the recursion without a delay over D + 1 updates, which
+contracts where |1 - rho| < 1 as it does without one; with the model's g = 1 for the steps in
+flight (before) g^ x(k+1) + (1 - g^) x(k) + (g - 1) x(k-1) = r for D = 1, whose roots multiply
+to (g - 1)/g: divergent wherever |g - 1| > |g| (near a resonance the model misplaces) even with
+g^ = g. A period played and not learned from (`not_learned`) moves the tables on by a step of
+zero; the innovation after it holds two played steps and does not update g.
 
 The prior of g: for a model a user wrote down, the settings' parameter errors (above); for an
 identified one, what the identification knows (`identified_uncertainty`: three standard errors
@@ -296,7 +318,9 @@ class HarmonicLearningLaw:
 
         Next period: theta - (what the rig removes) + w; the model expects theta^ - removed,
         with var g |x step|^2 more (in flow units); the innovation then measures only what the
-        model does not know.
+        model does not know. With a late update (delay_periods D) the next measured period
+        plays the step of D updates ago, not this one: it is that step the prediction takes
+        off, on the corrected model (g^ u in flow bins).
         """
         self._steps.append(np.asarray(virtual_step, dtype=complex))
         self.prior_mean, self.prior = self._estimate, self._posterior
