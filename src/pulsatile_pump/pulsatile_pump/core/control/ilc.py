@@ -64,6 +64,28 @@ MIN_SENSOR_GAIN = 1e-3  # the sensor's response is inverted only in the metric's
 
 
 @dataclass(frozen=True)
+class BandRows:
+    """Band bins of the cost rows' rfft and back; with the map's slope over the reference
+    (scale, per row) between the virtual flow x and the relative flow error. A plain object,
+    not a closure: the law keeps to_flow, and the controller goes through pickle whole."""
+
+    rows: int
+    band: int
+    scale: np.ndarray | None = None
+
+    def rows_of(self, bins: np.ndarray) -> np.ndarray:
+        padded = np.zeros((self.rows // 2 + 1, *bins.shape[1:]), dtype=complex)
+        padded[: self.band] = bins
+        return np.fft.irfft(padded, n=self.rows, axis=0)
+
+    def to_virtual(self, bins: np.ndarray) -> np.ndarray:
+        return np.fft.rfft(self.rows_of(bins) / self.scale)[: self.band]
+
+    def to_flow(self, bins: np.ndarray) -> np.ndarray:
+        return np.fft.rfft(self.rows_of(bins) * self.scale)[: self.band]
+
+
+@dataclass(frozen=True)
 class IlcSettings:
     """Tuning of the learning (units in the names); the law's fields are LawSettings'."""
 
@@ -378,11 +400,8 @@ class IterativeLearningController:
         spectrum = self._virtual_spectrum  # rfft over the cost rows, band bins (bins, size)
         scale = lifted.slope_at_flow(expected[lifted.rows]) / self.reference_lpm[lifted.rows]
 
-        def rows_of(bins: np.ndarray) -> np.ndarray:
-            padded = np.zeros((rows // 2 + 1, *bins.shape[1:]), dtype=complex)
-            padded[:band] = bins
-            return np.fft.irfft(padded, n=rows, axis=0)
-
+        rows_of = BandRows(rows, band).rows_of
+        between = BandRows(rows, band, scale)  # x bins <-> relative flow bins (the law keeps it)
         corrected = virtual + rows_of((law.ratio - 1.0)[:, None] * spectrum)
         jacobian = scale[:, None] * corrected
         reg = self.settings.regularisation
@@ -397,8 +416,7 @@ class IterativeLearningController:
         virtual_scale = float(np.sqrt(np.mean(scale**2)))
         theta = law.step(
             removable, self.noise_bins(noise, relative=True),
-            to_virtual=lambda bins: np.fft.rfft(rows_of(bins) / scale)[:band],
-            to_flow=lambda bins: np.fft.rfft(rows_of(bins) * scale)[:band],
+            to_virtual=between.to_virtual, to_flow=between.to_flow,
             virtual_scale=virtual_scale, table_virtual=spectrum @ self.coefficients,
         )
         weight = np.full(band, 2.0)

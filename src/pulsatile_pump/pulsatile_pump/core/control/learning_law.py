@@ -194,6 +194,11 @@ def ratio_prior_variance(model, frequency_hz: np.ndarray, settings: LawSettings)
     return np.max(deviations, axis=0)
 
 
+def _same_bins(bins: np.ndarray) -> np.ndarray:
+    """x and flow bins alike (no map between them): the default of `step`'s maps."""
+    return bins
+
+
 class HarmonicLearningLaw:
     """Per-harmonic Kalman filter on the removable error and on the rig/model ratio, change detector."""
 
@@ -228,7 +233,7 @@ class HarmonicLearningLaw:
         # (the one paired with its innovation) is the oldest of D + 1, the D after it in flight
         self.delay_periods = int(delay_periods)
         self._steps: deque[np.ndarray] = deque(maxlen=self.delay_periods + 1)
-        self._to_flow: Callable[[np.ndarray], np.ndarray] = lambda bins: bins
+        self._to_flow: Callable[[np.ndarray], np.ndarray] = _same_bins
         self._pair_next = True  # False after a period not learned: its innovation holds two steps
 
     @property
@@ -273,8 +278,8 @@ class HarmonicLearningLaw:
         the table whose error m is; on an alarm var g is the change's moment estimate through it
         (`_change_variance`).
         """
-        to_virtual = to_virtual or (lambda bins: bins)
-        to_flow = to_flow or (lambda bins: bins)
+        to_virtual = to_virtual or _same_bins
+        to_flow = to_flow or _same_bins
         self._to_flow = to_flow
         # with a late update the caller's m is the played table's error moved on by the steps in
         # flight on the model (g = 1); the filter runs on the played table's error a = m + I,
