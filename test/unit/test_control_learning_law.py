@@ -93,6 +93,35 @@ def test_ratio_of_rig_to_model_is_estimated_without_bias_from_the_innovations():
     assert law.mismatch() and law.mismatch()[0][0] == 0
 
 
+def test_with_a_late_update_the_ratio_is_paired_with_the_step_that_was_played():
+    """Delay 1: the period measured was played with the table of two updates ago, the one the
+    law steps from is a step ahead. The ILC's measurement is the played error moved on by the
+    step in flight on the model (g = 1). A harmonic at 0.6, -50 deg of the model's (|g - 1| >
+    |g|: full steps with g = 1 for the step in flight diverge even with g^ = g): the law
+    measures g from the steps played and the error falls to the noise in a few periods (the
+    law without the delay, pairing with the step taken last: g^ 0.71-0.34j, 35 of 50 left
+    after 5 periods)."""
+    true_ratio = 0.6 * np.exp(-1j * np.radians(50))
+    law = HarmonicLearningLaw(1, 1, LawSettings(mean_drift_per_period=1e-3),
+                              ratio_prior_variance=np.array([0.5]), delay_periods=1)
+    rng = np.random.default_rng(2)
+    reference, table = 50.0 + 0j, 0j
+    played = [table, table]  # the rig repeats the opening table until the first update lands
+    errors = []
+    for k in range(60):
+        error = reference - true_ratio * played[k]  # what the period measured shows
+        errors.append(abs(error))
+        measured = error - (table - played[k]) + complex_noise(rng, 1.0, 1)[0]
+        estimate = law.step(np.array([measured]), np.array([1.0]))
+        step = law.step_factor() * estimate
+        law.taken(law.ratio * step, step)
+        table = table + step[0]
+        played.append(table)  # played from the period after next
+    assert abs(law.ratio[0] - true_ratio) < 0.1, law.ratio
+    assert max(errors[2:]) <= 2.0 * errors[1], errors
+    assert max(errors[-10:]) < 4.0, errors
+
+
 @pytest.fixture(scope="module")
 def model():
     return identify_rig(SimulatedRig.load(config_file("sim_rig.yaml"))).model
