@@ -278,6 +278,29 @@ def test_a_period_not_learned_moves_the_plant_state_on(model):
     assert controller.state()["periods_learned"] == 16 - 5 - 1  # five refused, the start-up
 
 
+def test_periods_not_learned_under_a_late_update_keep_the_ratio_measured(model):
+    """Delay 1, the rig's resonance 10 % above the model's, every third period refused: the
+    period after a refused one shows the two steps played since the last measured, and the
+    law regresses g on their sum. (Skipping those innovations instead left g unmeasured: the
+    error crept from 0.3 % to 3 % over 90 periods.)"""
+    from pulsatile_pump.core.metrics import period_error
+
+    controller = IterativeLearningController(model, WAVEFORM, settings=IlcSettings(update_delay_periods=1))
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    rig = SimulatedRig(resonance_shifted(base.plant, 1.1), base.config)
+    reference = optimum_reference()
+    table = controller.table()
+    on_the_way, means = [table], []  # the rig plays each update from the period after next
+    for k in range(45):
+        block = rig.run(table)
+        means.append(period_error(block.flow_lpm, reference, 1000.0).mean_pct)
+        refused = k % 3 == 2
+        on_the_way.append(controller.period_not_learned() if refused else controller.update(block.flow_lpm))
+        table = on_the_way.pop(0)
+    assert np.all(np.array(means[2:]) <= 2.0 * means[1]), means
+    assert np.mean(means[-10:]) <= NOISE_FLOOR_MEAN_PCT + 0.1, means
+
+
 def test_noise_in_the_loop_is_the_learned_band_of_the_noise_taken_back_through_the_sensor(model):
     """What a gain-1 step would take of one period's sensor noise into the flow in the loop:
     nothing above the learned band, less than the raw noise (the metric's 10 Hz filter), and

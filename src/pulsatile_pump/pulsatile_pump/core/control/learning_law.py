@@ -61,7 +61,8 @@ contracts where |1 - rho| < 1 as it does without one; with the model's g = 1 for
 flight (before) g^ x(k+1) + (1 - g^) x(k) + (g - 1) x(k-1) = r for D = 1, whose roots multiply
 to (g - 1)/g: divergent wherever |g - 1| > |g| (near a resonance the model misplaces) even with
 g^ = g. A period played and not learned from (`not_learned`) moves the tables on by a step of
-zero; the innovation after it holds two played steps and does not update g.
+zero; the innovation after it holds the two steps played since the last measured period,
+regressed on their sum.
 
 The prior of g: for a model a user wrote down, the settings' parameter errors (above); for an
 identified one, what the identification knows (`identified_uncertainty`: three standard errors
@@ -234,7 +235,9 @@ class HarmonicLearningLaw:
         self.delay_periods = int(delay_periods)
         self._steps: deque[np.ndarray] = deque(maxlen=self.delay_periods + 1)
         self._to_flow: Callable[[np.ndarray], np.ndarray] = _same_bins
-        self._pair_next = True  # False after a period not learned: its innovation holds two steps
+        # the x-steps played between the last measured period and the next (summed: after a
+        # period not learned, two), the u the next innovation is regressed on; None: none yet
+        self._played: np.ndarray | None = None
 
     @property
     def _last_step(self) -> np.ndarray | None:
@@ -251,6 +254,8 @@ class HarmonicLearningLaw:
     def rescale_steps(self, factor: np.ndarray) -> None:
         """The same coefficients' x-steps on another model (x bins times new/old response)."""
         self._steps = deque((step * factor for step in self._steps), maxlen=self._steps.maxlen)
+        if self._played is not None:
+            self._played = self._played * factor
 
     def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
         """Chi-square and max test on the normalised innovation; True: the rig changed."""
@@ -292,11 +297,12 @@ class HarmonicLearningLaw:
         if self.prior is None:
             self.prior = np.maximum(np.abs(m) ** 2 - noise, 0.0)
         innovation = m - self.prior_mean
-        if self._last_step is not None and self._pair_next:
-            change = self._update_ratio(to_virtual(innovation), noise / virtual_scale**2)
+        played, self._played = self._played, None
+        if played is not None:
+            change = self._update_ratio(to_virtual(innovation), noise / virtual_scale**2, played)
             self.prior_mean = self.prior_mean - to_flow(change)
             self.prior = (self._posterior + self.process
-                          + virtual_scale**2 * self.ratio_variance * np.abs(self._last_step) ** 2)
+                          + virtual_scale**2 * self.ratio_variance * np.abs(played) ** 2)
             innovation = m - self.prior_mean
         if self.detect_change(innovation, self.prior + noise):
             self.changes_detected += 1
@@ -304,7 +310,6 @@ class HarmonicLearningLaw:
             self.prior = np.maximum(self.prior, np.abs(innovation) ** 2 - noise)
             self.ratio_variance = np.maximum(self.ratio_variance, self._change_variance(
                 to_virtual(innovation), explained / virtual_scale**2, table_virtual))
-        self._pair_next = True
         gain = self.prior / (self.prior + noise)
         estimate = self.prior_mean + gain * innovation  # posterior a^ (theta^ without a delay)
         self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
@@ -332,14 +337,14 @@ class HarmonicLearningLaw:
         self._advance(np.asarray(removed, dtype=complex) if not self.delay_periods else None)
 
     def not_learned(self) -> None:
-        """A period was played and not learned from: the table moved on by a step of zero; the
-        next innovation holds two played steps and does not measure g. Without a delay the
-        next period plays the same table as the skipped one: nothing to do."""
+        """A period was played and not learned from: the table moved on by a step of zero, and
+        the next measured period shows the two steps played since the last one measured (one
+        g per harmonic: regressed on their sum). Without a delay the next period plays the
+        same table as the skipped one: nothing to do."""
         if self.prior is None or not self.delay_periods:
             return
         self._steps.append(np.zeros(self.bins, dtype=complex))
         self._advance(None)
-        self._pair_next = False
 
     def _advance(self, removed: np.ndarray | None) -> None:
         """Predict the next measured period's error: minus what its played step removes on the
@@ -348,6 +353,7 @@ class HarmonicLearningLaw:
         if u is None:
             self.prior = self.prior + self.process
             return
+        self._played = u if self._played is None else self._played + u
         self.prior_mean = self.prior_mean - (removed if removed is not None
                                              else self._to_flow(self.ratio * u))
         self.prior = (self.prior + self.process
@@ -358,14 +364,13 @@ class HarmonicLearningLaw:
         squared error left over the uncertainty of g (what the penalised step does jointly)."""
         return np.conj(self.ratio) / (np.abs(self.ratio) ** 2 + self.ratio_variance)
 
-    def _update_ratio(self, innovation: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    def _update_ratio(self, innovation: np.ndarray, noise: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Kalman update of g from the innovation (in x): nu = e - (g - g^) u + v.
 
         e (the last estimate's error, variance its posterior) and v (noise) are independent of
         u, which was decided before either: an unbiased regression of nu on -u. Returns
-        (g^new - g^old) u: what the new g^ says the last step did beyond the old prediction.
+        (g^new - g^old) u: what the new g^ says the step played did beyond the old prediction.
         """
-        u = self._last_step
         old_ratio, old_variance = self.ratio, self.ratio_variance
         residual = (self._posterior + self.process) / self._virtual_scale**2 + noise
         power = np.abs(u) ** 2
