@@ -20,7 +20,8 @@ in flight.
     python -P bench/robustness.py [--rigs 50] [--jobs 2] [--periods 30] [--quadrants 1 4] [--only 3,7]
                                   [--ratio-prior identified|settings] [--delay-periods 0..3]
 
-Writes bench/results/robustness.json (keys as the issue lists them).
+Writes bench/results/robustness.json (keys as the issue lists them; robustness_delay1.json with
+--delay-periods 1).
 """
 
 from __future__ import annotations
@@ -256,8 +257,12 @@ def main() -> int:
                              "(identified_uncertainty) or the settings' defaults")
     parser.add_argument("--delay-periods", type=int, default=0, choices=[0, 1, 2, 3],
                         help="update_delay_periods of the rig and the ILC (1: a rig that does not wait)")
-    parser.add_argument("--out", default=str(ROOT / "bench" / "results" / "robustness.json"))
+    parser.add_argument("--out", default=None,
+                        help="default bench/results/robustness.json (robustness_delay<D>.json with a delay)")
     args = parser.parse_args()
+    if args.out is None:
+        suffix = f"_delay{args.delay_periods}" if args.delay_periods else ""
+        args.out = str(ROOT / "bench" / "results" / f"robustness{suffix}.json")
     rng = np.random.default_rng(args.seed)
     base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
     draws = [draw_rig(rng, base) for _ in range(args.rigs)]
