@@ -195,6 +195,20 @@ def test_resonance_10_percent_away_does_not_diverge(model, factor):
     assert mean[-20:].mean() <= 1.5 * mean[10:30].mean() + 0.1, mean
 
 
+@pytest.mark.parametrize("resonance, gain", [(1.1, 1.0), (0.9, 1.0), (1.0, 0.8), (1.0, 1.2)])
+def test_a_late_update_on_a_rig_the_model_has_not_seen_is_never_worse_than_the_start(model, resonance, gain):
+    """Issue 12 with update_delay_periods = 1 (the Arduino, the realtime sim_pump, the twin):
+    the period measured was played with the table of two updates ago. Paired with that table's
+    step (not the last one taken) and the steps in flight taken on the corrected model, the
+    rig's resonance 10 % off or its gain 20 % off leaves no period above twice the first's
+    (before: resonance x1.1 diverged, 10 % mean error by period 35)."""
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    plant = mismatched_plant(resonance_shifted(base.plant, resonance), gain_factor=gain)
+    controller = IterativeLearningController(model, WAVEFORM, settings=IlcSettings(update_delay_periods=1))
+    mean, _ = error_series(run_closed_loop(SimulatedRig(plant, base.config), controller, 40, delay_periods=1))
+    assert np.all(mean[2:] <= 2.0 * mean[1]), mean
+
+
 @pytest.mark.parametrize("seed", [0, 101, 102])
 def test_four_quadrants_own_error_within_target_from_period_3(model, seed):
     """The controller's own error (the sensor's noise taken out by replaying the duty) meets the
@@ -262,6 +276,29 @@ def test_a_period_not_learned_moves_the_plant_state_on(model):
         table = controller.period_not_learned() if k % 3 == 2 else controller.update(block.flow_lpm)
     assert np.all(np.array(means[4:]) <= 0.3), means
     assert controller.state()["periods_learned"] == 16 - 5 - 1  # five refused, the start-up
+
+
+def test_periods_not_learned_under_a_late_update_keep_the_ratio_measured(model):
+    """Delay 1, the rig's resonance 10 % above the model's, every third period refused: the
+    period after a refused one shows the two steps played since the last measured, and the
+    law regresses g on their sum. (Skipping those innovations instead left g unmeasured: the
+    error crept from 0.3 % to 3 % over 90 periods.)"""
+    from pulsatile_pump.core.metrics import period_error
+
+    controller = IterativeLearningController(model, WAVEFORM, settings=IlcSettings(update_delay_periods=1))
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    rig = SimulatedRig(resonance_shifted(base.plant, 1.1), base.config)
+    reference = optimum_reference()
+    table = controller.table()
+    on_the_way, means = [table], []  # the rig plays each update from the period after next
+    for k in range(45):
+        block = rig.run(table)
+        means.append(period_error(block.flow_lpm, reference, 1000.0).mean_pct)
+        refused = k % 3 == 2
+        on_the_way.append(controller.period_not_learned() if refused else controller.update(block.flow_lpm))
+        table = on_the_way.pop(0)
+    assert np.all(np.array(means[2:]) <= 2.0 * means[1]), means
+    assert np.mean(means[-10:]) <= NOISE_FLOOR_MEAN_PCT + 0.1, means
 
 
 def test_noise_in_the_loop_is_the_learned_band_of_the_noise_taken_back_through_the_sensor(model):

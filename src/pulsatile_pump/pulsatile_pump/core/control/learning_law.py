@@ -19,8 +19,9 @@ The rig's response over the model's, g_h, is a second state per harmonic of the 
 (the plant's output before the map, where it acts harmonic by harmonic): prior CN(1, var) with
 var the largest |g - 1|^2 over the model's stated parameter errors (`ratio_prior_variance`),
 updated from the innovation nu = e - (g - g^) u + v, u the virtual-flow change of the step the
-table took (`taken`): unbiased, as u was decided before e and v; an innovation larger than the
-uncertainty explains is taken as noise of this regression (covariance matching). The caller
+measured period played (`taken`; the last one taken unless the update lands late, below):
+unbiased, as u was decided before e and v; an innovation larger than the uncertainty
+explains is taken as noise of this regression (covariance matching). The caller
 steps on the model corrected by g^ with var g |u|^2 in the cost; the law carries var g |u|^2
 into the next prior of theta.
 
@@ -41,6 +42,28 @@ steps at half the error or less for several periods) and not zero (a g^ re-measu
 held as certain could not be corrected: the per-harmonic model does not hold a change of the
 map exactly).
 
+A late update (D = update_delay_periods: the rig does not wait at the boundary, period k's
+update lands D periods after k + 1): the period measured at update k was played with the table
+decided D + 1 updates earlier, and the table the law steps from is the D steps taken since
+ahead of it. The filter runs on the played table's error a (the caller's m is it moved on by
+the steps in flight on the model, g = 1: a = m + I, I their sum), whose change from the last
+measured period is the one step played in between:
+
+    a(k+1) = a(k) - g u(k-D) + w,   nu = e - (g - g^) u(k-D) + v,
+
+so the ratio is regressed on the step that was played (the step taken last is not in the
+measurement yet: regressed on it, a period that repeated the table read as g = 1 for certain),
+var g |u(k-D)|^2 enters
+the next prior, and the change detector tests the same innovation. The error left to remove is
+theta^ = a^ - g^ I: the steps in flight on the corrected model. Per harmonic, with full steps,
+x(k+1) = (1 - rho) x(k-D) + r/g^, the recursion without a delay over D + 1 updates, which
+contracts where |1 - rho| < 1 as it does without one; with the model's g = 1 for the steps in
+flight (before) g^ x(k+1) + (1 - g^) x(k) + (g - 1) x(k-1) = r for D = 1, whose roots multiply
+to (g - 1)/g: divergent wherever |g - 1| > |g| (near a resonance the model misplaces) even with
+g^ = g. A period played and not learned from (`not_learned`) moves the tables on by a step of
+zero; the innovation after it holds the two steps played since the last measured period,
+regressed on their sum.
+
 The prior of g: for a model a user wrote down, the settings' parameter errors (above); for an
 identified one, what the identification knows (`identified_uncertainty`: three standard errors
 of its estimates), which is 100-1000 times tighter near the resonance, so the law takes full
@@ -49,6 +72,7 @@ steps there from the start instead of measuring g on steps a few % of the error 
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -171,12 +195,17 @@ def ratio_prior_variance(model, frequency_hz: np.ndarray, settings: LawSettings)
     return np.max(deviations, axis=0)
 
 
+def _same_bins(bins: np.ndarray) -> np.ndarray:
+    """x and flow bins alike (no map between them): the default of `step`'s maps."""
+    return bins
+
+
 class HarmonicLearningLaw:
     """Per-harmonic Kalman filter on the removable error and on the rig/model ratio, change detector."""
 
     def __init__(self, bins: int, samples: int, settings: LawSettings | None = None,
                  ratio_prior_variance: np.ndarray | None = None, counts_per_relative: float = 1.0,
-                 change_prior_variance: np.ndarray | None = None):
+                 change_prior_variance: np.ndarray | None = None, delay_periods: int = 0):
         self.settings = s = settings or LawSettings()
         self.bins = int(bins)
         self.samples = int(samples)
@@ -200,7 +229,33 @@ class HarmonicLearningLaw:
         # how far a change of the rig may move g (the cap of its moment estimate after an alarm)
         self.change_prior_variance = (self.ratio_prior_variance.copy() if change_prior_variance is None
                                       else np.asarray(change_prior_variance, dtype=float))
-        self._last_step: np.ndarray | None = None  # u: the step taken, in the model's units
+        # the x-steps taken, oldest first: with the update landing D periods late the period
+        # measured next was played with the table of D + 1 updates ago, so the step it shows
+        # (the one paired with its innovation) is the oldest of D + 1, the D after it in flight
+        self.delay_periods = int(delay_periods)
+        self._steps: deque[np.ndarray] = deque(maxlen=self.delay_periods + 1)
+        self._to_flow: Callable[[np.ndarray], np.ndarray] = _same_bins
+        # the x-steps played between the last measured period and the next (summed: after a
+        # period not learned, two), the u the next innovation is regressed on; None: none yet
+        self._played: np.ndarray | None = None
+
+    @property
+    def _last_step(self) -> np.ndarray | None:
+        """u: the x-step the next measured period shows (played with it, not the one before), or
+        None while no table the law decided has been played."""
+        return self._steps[0] if len(self._steps) == self._steps.maxlen else None
+
+    def _in_flight(self) -> np.ndarray:
+        """The x-steps taken after the table of the measured period was played (summed): the
+        table the law steps from is that much ahead of the one measured."""
+        flight = list(self._steps)[-self.delay_periods:] if self.delay_periods else []
+        return np.sum(flight, axis=0) if flight else np.zeros(self.bins, dtype=complex)
+
+    def rescale_steps(self, factor: np.ndarray) -> None:
+        """The same coefficients' x-steps on another model (x bins times new/old response)."""
+        self._steps = deque((step * factor for step in self._steps), maxlen=self._steps.maxlen)
+        if self._played is not None:
+            self._played = self._played * factor
 
     def detect_change(self, innovation: np.ndarray, variance: np.ndarray) -> bool:
         """Chi-square and max test on the normalised innovation; True: the rig changed."""
@@ -228,18 +283,26 @@ class HarmonicLearningLaw:
         the table whose error m is; on an alarm var g is the change's moment estimate through it
         (`_change_variance`).
         """
-        to_virtual = to_virtual or (lambda bins: bins)
-        to_flow = to_flow or (lambda bins: bins)
-        m = np.asarray(measured, dtype=complex)
+        to_virtual = to_virtual or _same_bins
+        to_flow = to_flow or _same_bins
+        self._to_flow = to_flow
+        # with a late update the caller's m is the played table's error moved on by the steps in
+        # flight on the model (g = 1); the filter runs on the played table's error a = m + I,
+        # whose change from the period before is the one step played in between
+        in_flight = self._in_flight()
+        m = np.asarray(measured, dtype=complex) + (to_flow(in_flight) if self.delay_periods else 0.0)
+        if table_virtual is not None:
+            table_virtual = np.asarray(table_virtual, dtype=complex) - in_flight
         noise = np.maximum(np.asarray(noise, dtype=float), 1e-30)
         if self.prior is None:
             self.prior = np.maximum(np.abs(m) ** 2 - noise, 0.0)
         innovation = m - self.prior_mean
-        if self._last_step is not None:
-            change = self._update_ratio(to_virtual(innovation), noise / virtual_scale**2)
+        played, self._played = self._played, None
+        if played is not None:
+            change = self._update_ratio(to_virtual(innovation), noise / virtual_scale**2, played)
             self.prior_mean = self.prior_mean - to_flow(change)
             self.prior = (self._posterior + self.process
-                          + virtual_scale**2 * self.ratio_variance * np.abs(self._last_step) ** 2)
+                          + virtual_scale**2 * self.ratio_variance * np.abs(played) ** 2)
             innovation = m - self.prior_mean
         if self.detect_change(innovation, self.prior + noise):
             self.changes_detected += 1
@@ -248,12 +311,16 @@ class HarmonicLearningLaw:
             self.ratio_variance = np.maximum(self.ratio_variance, self._change_variance(
                 to_virtual(innovation), explained / virtual_scale**2, table_virtual))
         gain = self.prior / (self.prior + noise)
-        estimate = self.prior_mean + gain * innovation  # posterior theta^
+        estimate = self.prior_mean + gain * innovation  # posterior a^ (theta^ without a delay)
         self._estimate, self._posterior = estimate, (1.0 - gain) * self.prior
         self._virtual_scale = virtual_scale
         self.last_gain = gain
         self.last_measured = m
-        return estimate
+        if not self.delay_periods:
+            return estimate
+        # theta^: the table stepped from is the played one plus the steps in flight, on the
+        # corrected model (the g^ just measured, not the model's g = 1)
+        return estimate - to_flow(self.ratio * in_flight)
 
     def taken(self, removed: np.ndarray, virtual_step: np.ndarray) -> None:
         """The step the table took: what the corrected model says it removes (flow bins) and
@@ -261,26 +328,49 @@ class HarmonicLearningLaw:
 
         Next period: theta - (what the rig removes) + w; the model expects theta^ - removed,
         with var g |x step|^2 more (in flow units); the innovation then measures only what the
-        model does not know.
+        model does not know. With a late update (delay_periods D) the next measured period
+        plays the step of D updates ago, not this one: it is that step the prediction takes
+        off, on the corrected model (g^ u in flow bins).
         """
-        self.prior_mean = self._estimate - np.asarray(removed, dtype=complex)
-        self._last_step = np.asarray(virtual_step, dtype=complex)
-        self.prior = (self._posterior + self.process
-                      + self._virtual_scale**2 * self.ratio_variance * np.abs(self._last_step) ** 2)
+        self._steps.append(np.asarray(virtual_step, dtype=complex))
+        self.prior_mean, self.prior = self._estimate, self._posterior
+        self._advance(np.asarray(removed, dtype=complex) if not self.delay_periods else None)
+
+    def not_learned(self) -> None:
+        """A period was played and not learned from: the table moved on by a step of zero, and
+        the next measured period shows the two steps played since the last one measured (one
+        g per harmonic: regressed on their sum). Without a delay the next period plays the
+        same table as the skipped one: nothing to do."""
+        if self.prior is None or not self.delay_periods:
+            return
+        self._steps.append(np.zeros(self.bins, dtype=complex))
+        self._advance(None)
+
+    def _advance(self, removed: np.ndarray | None) -> None:
+        """Predict the next measured period's error: minus what its played step removes on the
+        corrected model (removed, else g^ u in flow bins), var g |u|^2 more."""
+        u = self._last_step
+        if u is None:
+            self.prior = self.prior + self.process
+            return
+        self._played = u if self._played is None else self._played + u
+        self.prior_mean = self.prior_mean - (removed if removed is not None
+                                             else self._to_flow(self.ratio * u))
+        self.prior = (self.prior + self.process
+                      + self._virtual_scale**2 * self.ratio_variance * np.abs(u) ** 2)
 
     def step_factor(self) -> np.ndarray:
         """c_h = conj(g^)/(|g^|^2 + var g): per harmonic, the step that minimises the expected
         squared error left over the uncertainty of g (what the penalised step does jointly)."""
         return np.conj(self.ratio) / (np.abs(self.ratio) ** 2 + self.ratio_variance)
 
-    def _update_ratio(self, innovation: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    def _update_ratio(self, innovation: np.ndarray, noise: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Kalman update of g from the innovation (in x): nu = e - (g - g^) u + v.
 
         e (the last estimate's error, variance its posterior) and v (noise) are independent of
         u, which was decided before either: an unbiased regression of nu on -u. Returns
-        (g^new - g^old) u: what the new g^ says the last step did beyond the old prediction.
+        (g^new - g^old) u: what the new g^ says the step played did beyond the old prediction.
         """
-        u = self._last_step
         old_ratio, old_variance = self.ratio, self.ratio_variance
         residual = (self._posterior + self.process) / self._virtual_scale**2 + noise
         power = np.abs(u) ** 2
