@@ -100,14 +100,18 @@ def test_without_waiting_the_learning_goes_on_and_the_swap_carries_it():
     """waits=False: while the test and the rebuild run, every update returns with the old
     controller's next table and learns; once the worker is done the next update swaps, and
     the new controller holds every period learned meanwhile."""
-    controller = keeper()  # inline and waiting up to period 3 (the test after period 4 adopts)
+    dry = keeper()  # where the first test adopts, inline (deterministic: the same run below)
+    run_closed_loop(stepped_rig(), dry, 8)
+    assert dry.history, dry.last_refinement.changes()
+    first = dry.history[0]["tested_after_period"]
+    controller = keeper()  # inline and waiting up to the period before it
     rig = stepped_rig()
-    run_closed_loop(rig, controller, 4)
+    run_closed_loop(rig, controller, first)
     learned = controller.inner.periods_learned
     runner = GatedRunner()
     controller.runner, controller.waits = runner, False
     try:
-        results = run_closed_loop(rig, controller, 4)  # periods 4-7: the test of period 4 held
+        results = run_closed_loop(rig, controller, 4)  # the test of period `first` held meanwhile
         old = controller.inner
         assert controller.pending() and not controller.history and old.periods_learned == learned + 4
         runner.gate.set()
@@ -117,7 +121,7 @@ def test_without_waiting_the_learning_goes_on_and_the_swap_carries_it():
         runner.close()
     assert controller.history, controller.last_refinement.changes()
     entry = controller.history[0]
-    assert (entry["tested_after_period"], entry["period"]) == (4, 8)
+    assert (entry["tested_after_period"], entry["period"]) == (first, first + 4)
     new = controller.inner
     assert new is not old and new.model.name == "paper refined"
     assert new.periods_learned == old.periods_learned == learned + 5  # the four meanwhile, and this one
