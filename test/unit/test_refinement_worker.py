@@ -210,3 +210,12 @@ def test_an_answer_given_up_on_does_not_become_the_next_ones():
         assert refinement.statistic != first.outcome[1][0].statistic
     finally:
         runner.close()
+
+
+def test_a_worker_whose_caller_stops_while_it_starts_ends_quietly():
+    """A node stopped (SIGTERM) while its worker still imports: the pipe is closed before the
+    worker says it is up; it must end with exit code 0, not a BrokenPipe traceback in the log."""
+    runner = ProcessRunner()
+    runner._connection.close()  # the caller gone before the worker's "ready"
+    runner._process.join(timeout=120.0)
+    assert runner._process.exitcode == 0

@@ -222,8 +222,9 @@ class SimPump(Node):
 
     def _check(self, candidate: dict[str, Any]) -> None:
         target = self._build_rig(candidate)
-        if self.rig is not None:
-            changed_rig(self.rig, target.plant, target.config)  # refuses another plant order
+        running = getattr(self, "rig", None)  # None while the node starts
+        if running is not None:
+            changed_rig(running, target.plant, target.config)  # refuses another plant order
         rate_hz = float(candidate.get("rig.sample_rate_hz", RigConfig().sample_rate_hz))
         blocks = float(candidate["recorder_window_s"]) * rate_hz / int(candidate["block_size"])
         if blocks > RECORDER_WINDOW_MAX_BLOCKS:

@@ -127,7 +127,10 @@ def _serve(connection: Connection, parent_pid: int, niceness: int) -> None:
         os._exit(0)
 
     threading.Thread(target=watch, name="parent_watch", daemon=True).start()
-    connection.send((True, "ready"))  # imported: a job runs at once from now on
+    try:
+        connection.send((True, "ready"))  # imported: a job runs at once from now on
+    except OSError:
+        return  # the caller stopped (and closed the pipe) while this worker was starting
     while True:
         try:
             job = connection.recv()
