@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..core.control.feedforward import PaperFilter, paper_feedforward_duty
+from ..core.control.learning_law import PRIOR_RANGES, LawSettings
 from ..core.control.paper_mode import PaperModeController
 from ..core.control.run_to_run import PAPER_GAMMA_COUNTS_PER_LPM
 from ..core.errors import PumpConfigError
@@ -54,25 +55,22 @@ def model_specs() -> list[ParamSpec]:
     ]
 
 
-LEARNING_PRIOR = ("model_uncertainty", "resonance_uncertainty", "damping_uncertainty")
+LEARNING_PRIOR = tuple(PRIOR_RANGES)
 """The ILC settings that say how well the model is known (identify writes them as ilc.*)."""
+_PRIOR_MEANINGS = {
+    "model_uncertainty": "the model's gain error the learning assumes, relative (identify writes it)",
+    "resonance_uncertainty": "the model's resonance-frequency error the learning assumes, relative "
+                             "(identify writes it)",
+    "damping_uncertainty": "the model's damping error the learning assumes, factor (identify writes it)",
+}
 
 
 def learning_prior_specs() -> list[ParamSpec]:
     """ilc.*_uncertainty: the model's errors the ILC's learning assumes (its ratio prior). The
     defaults hold for a hand-written model; identify writes 3 standard errors of its fit beside
     the model (core.control.learning_law.identified_uncertainty)."""
-    from ..core.control.learning_law import LawSettings
-
-    return [
-        ParamSpec("ilc.model_uncertainty", LawSettings.model_uncertainty,
-                  "the model's gain error the learning assumes, relative (identify writes it)", 0.01, 2.0),
-        ParamSpec("ilc.resonance_uncertainty", LawSettings.resonance_uncertainty,
-                  "the model's resonance-frequency error the learning assumes, relative (identify writes it)",
-                  0.0, 0.9),
-        ParamSpec("ilc.damping_uncertainty", LawSettings.damping_uncertainty,
-                  "the model's damping error the learning assumes, factor (identify writes it)", 1.0, 10.0),
-    ]
+    return [ParamSpec(f"ilc.{name}", getattr(LawSettings, name), _PRIOR_MEANINGS[name], low, high)
+            for name, (low, high) in PRIOR_RANGES.items()]
 
 
 def sensor_from_values(values: dict[str, Any]) -> SensorDynamics:

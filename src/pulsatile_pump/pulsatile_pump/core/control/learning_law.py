@@ -94,6 +94,15 @@ def steady_state_gain(process_variance: float, noise_variance: float) -> tuple[f
     return gain, gain * r
 
 
+PRIOR_RANGES: dict[str, tuple[float, float]] = {
+    "model_uncertainty": (0.01, 2.0),
+    "resonance_uncertainty": (0.0, 0.9),
+    "damping_uncertainty": (1.0, 10.0),
+}
+"""The model's parameter errors the law's ratio prior is built from, and the range each may take
+(the settings' check, identified_uncertainty's clip and the supervisor's ilc.* parameters)."""
+
+
 @dataclass(frozen=True)
 class LawSettings:
     """Tuning of the law (see module doc); every value is a property of the rig or a test level."""
@@ -111,9 +120,8 @@ class LawSettings:
         require_range("ilc.shape_drift_per_period", self.shape_drift_per_period, 0.0, 0.1)
         require_range("ilc.false_alarm_per_period", self.false_alarm_per_period, 1e-9, 0.5,
                       low_open=False)
-        require_range("ilc.model_uncertainty", self.model_uncertainty, 0.01, 2.0)
-        require_range("ilc.resonance_uncertainty", self.resonance_uncertainty, 0.0, 0.9)
-        require_range("ilc.damping_uncertainty", self.damping_uncertainty, 1.0, 10.0)
+        for name, (low, high) in PRIOR_RANGES.items():
+            require_range(f"ilc.{name}", getattr(self, name), low, high)
         require_range("ilc.mismatch_tolerance", self.mismatch_tolerance, 0.01, 1.0)
 
 
@@ -139,11 +147,9 @@ def identified_uncertainty(parameters: dict[str, float], std_errors: dict[str, f
         value, error = abs(parameters.get(name, 0.0)), std_errors.get(name, np.inf)
         return float(k * error / value) if value > 0.0 and np.isfinite(error) else np.inf
 
-    return {
-        "model_uncertainty": float(np.clip(relative("dc_gain"), 0.01, 2.0)),
-        "resonance_uncertainty": float(np.clip(relative("resonance_hz"), 0.0, 0.9)),
-        "damping_uncertainty": float(np.clip(np.exp(relative("damping")), 1.0, 10.0)),
-    }
+    estimate = {"model_uncertainty": relative("dc_gain"), "resonance_uncertainty": relative("resonance_hz"),
+                "damping_uncertainty": np.exp(relative("damping"))}
+    return {name: float(np.clip(estimate[name], *PRIOR_RANGES[name])) for name in PRIOR_RANGES}
 
 
 UNMODELLED_RESONANCE_HZ = (3.0, 15.0)  # where a rig's resonance may be (issue 12's range)
