@@ -225,6 +225,7 @@ class SimPump(Node):
         running = getattr(self, "rig", None)  # None while the node starts
         if running is not None:
             changed_rig(running, target.plant, target.config)  # refuses another plant order
+        self._checked_rig = target  # what an accepted change queues (_on_parameters)
         rate_hz = float(candidate.get("rig.sample_rate_hz", RigConfig().sample_rate_hz))
         blocks = float(candidate["recorder_window_s"]) * rate_hz / int(candidate["block_size"])
         if blocks > RECORDER_WINDOW_MAX_BLOCKS:
@@ -253,8 +254,7 @@ class SimPump(Node):
         if not names:
             return
         with self._cond:
-            self.plant_changes.request(self._build_rig(self.params.values), names,
-                                       int(self.params["plant_change_period"]))
+            self.plant_changes.request(self._checked_rig, names, int(self.params["plant_change_period"]))
         self.get_logger().info(f"rig change queued for period {self.params['plant_change_period']} "
                                f"or the next to start: {sorted(names)}")
 
