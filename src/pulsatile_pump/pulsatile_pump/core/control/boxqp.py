@@ -7,7 +7,7 @@ The learning step solves a few of these per period (50 coefficients). scipy's BV
 SVD least squares on the free columns and restarts its active set from scratch: on a rig far
 from the model, where 20-30 coefficients press against a limit, one solve took up to 20 ms
 of the 10 ms an update may take. This is the same primal active-set method (Lawson-Hanson /
-Stark-Parker, on the normal equations H = R^T R, g = R^T r) with a Cholesky solve per change
+Stark-Parker, on the normal equations H = R^T R, g = R^T r) with one dense solve per change
 and the previous period's active set as the start; the optimum is the same (the tests check
 it against lsq_linear).
 """
@@ -15,7 +15,6 @@ it against lsq_linear).
 from __future__ import annotations
 
 import numpy as np
-from scipy import linalg
 
 
 def box_least_squares(
@@ -44,23 +43,24 @@ def box_least_squares(
     for _ in range(4 * n if max_changes is None else max_changes):
         free = ~(lower_set | upper_set)
         target = x.copy()
-        if np.any(free):
-            bound = ~free
-            reduced = gradient_at_zero[free] - hessian[np.ix_(free, bound)] @ x[bound]
+        if free.any():
+            # the free rows' equations with the bound coefficients held (boolean indexing and
+            # numpy's LAPACK solve: a third of the time of np.ix_ and scipy's Cholesky wrappers
+            # at this size, where the call overhead is most of the cost; H_ff is a principal
+            # block of a positive definite matrix, so the LU needs no pivoting care)
+            rows = hessian[free]
+            reduced = gradient_at_zero[free] - rows[:, ~free] @ x[~free]
             try:
-                target[free] = linalg.cho_solve(
-                    linalg.cho_factor(hessian[np.ix_(free, free)], check_finite=False), reduced,
-                    check_finite=False,
-                )
-            except linalg.LinAlgError:
+                target[free] = np.linalg.solve(rows[:, free], reduced)
+            except np.linalg.LinAlgError:
                 return None
         inside = (target >= low - 1e-12) & (target <= high + 1e-12)
-        if np.all(inside[free]):
+        if inside[free].all():
             x = np.clip(target, low, high)
             gradient = hessian @ x - gradient_at_zero  # of 0.5 x^T H x - g^T x
             release_low = lower_set & (gradient < -tolerance)
             release_high = upper_set & (gradient > tolerance)
-            if not (np.any(release_low) or np.any(release_high)):
+            if not (release_low.any() or release_high.any()):
                 return x
             # free the bound coefficient whose multiplier is most wrong (one at a time: keeps
             # the method finite; usually one release is all a warm start needs)
@@ -70,10 +70,10 @@ def box_least_squares(
             continue
         # move from x towards the target until the first free coefficient meets a bound
         direction = target - x
-        with np.errstate(divide="ignore", invalid="ignore"):
-            to_low = np.where(free & (direction < 0.0), (low - x) / direction, np.inf)
-            to_high = np.where(free & (direction > 0.0), (high - x) / direction, np.inf)
-        step = float(min(np.min(to_low), np.min(to_high), 1.0))
+        falling, rising = free & (direction < 0.0), free & (direction > 0.0)
+        to_low = np.divide(low - x, direction, out=np.full(n, np.inf), where=falling)
+        to_high = np.divide(high - x, direction, out=np.full(n, np.inf), where=rising)
+        step = min(float(to_low.min()), float(to_high.min()), 1.0)
         x = np.clip(x + max(step, 0.0) * direction, low, high)
         lower_set |= free & (x <= low + 1e-12)
         upper_set |= free & (x >= high - 1e-12) & ~lower_set
