@@ -221,8 +221,15 @@ def run_rig(task: tuple[int, dict, int, int, str, int]) -> dict:
         "changes_detected": controller.state()["changes_detected"],
         "model_mismatch": controller.state()["model_mismatch"],
         "update_ms_p99": float(np.percentile([1e3 * r.update_cpu_s for r in results], 99)),
+        "update_ms": [1e3 * r.update_cpu_s for r in results],
     })
     return row
+
+
+def _pooled_p99(rows: list[dict], keep) -> float:
+    """99th percentile of the update CPU time (ms) over the kept periods of every rig."""
+    times = [t for r in rows for k, t in enumerate(r.get("update_ms", [])) if keep(k)]
+    return float(np.percentile(times, 99)) if times else float("nan")
 
 
 def summary(rows: list[dict]) -> dict:
@@ -240,6 +247,10 @@ def summary(rows: list[dict]) -> dict:
         "frozen": int(sum(r["frozen"] for r in ok)),
         "identification_right_order_share": float(np.mean([r["identified_order"] == 3 for r in rows])),
         "failed": len(rows) - len(ok),
+        # CPU time of every update of every rig pooled (a rig's own p99 over 30 periods is its
+        # worst period, the one after the step), and of the periods away from the step
+        "update_ms_p99_pooled": _pooled_p99(ok, lambda k: True),
+        "update_ms_p99_pooled_away_from_step": _pooled_p99(ok, lambda k: not STEP_AT <= k < STEP_AT + 3),
         "rows": rows,
     }
 
@@ -290,7 +301,8 @@ def main() -> int:
             print(f"{key}: within by p5 {s['share_within_by_period_5']:.2f}, within 5 after step "
                   f"{s['share_within_5_after_step']:.2f}, bounded {s['share_bounded']:.2f}, "
                   f"frozen {s['frozen']}, right order {s['identification_right_order_share']:.2f}, "
-                  f"failed {s['failed']}", flush=True)
+                  f"failed {s['failed']}, update p99 {s['update_ms_p99_pooled']:.1f} ms CPU (pooled; "
+                  f"{s['update_ms_p99_pooled_away_from_step']:.1f} away from the step)", flush=True)
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)  # after each quadrant
             Path(args.out).write_text(json.dumps(out, indent=1, default=float))
     print(f"wrote {args.out}")
