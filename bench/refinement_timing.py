@@ -10,12 +10,12 @@ wait for the update). Each update's wall time is taken around `update()`:
            supervisor does when ilc.update_delay_periods is not 0);
   inline   on, the test and the rebuild inside the update (the supervisor before: an
            adoption's rebuild in the update).
-Per mode: update ms p50 / p99 / max, the keeper's share of it (the update less the ILC's own
-learning step: submitting, taking a result in, the warm start at a swap), the adoptions (test
-period -> swap period), the error of the last five periods, flow in the loop (true) and
-measured. Without --realtime the periods follow each other as fast as the simulation goes (the
-worker has a few ms per period, so a swap comes many periods after its test); with it each
-period lasts its 0.8 s, as on a rig.
+Per mode: update ms p50 / p99 / max (wall) and the update thread's CPU p50 / p99, the keeper's
+share of it (the update less the ILC's own learning step: submitting, taking a result in, the
+warm start at a swap), the adoptions (test period -> swap period), the error of the last five
+periods, flow in the loop (true) and measured. Without --realtime the periods follow each other
+as fast as the simulation goes (the worker has a few ms per period, so a swap comes many
+periods after its test); with it each period lasts its 0.8 s, as on a rig.
 
     nice -n 10 python -P bench/refinement_timing.py [--periods 60] [--realtime]
 
@@ -54,20 +54,24 @@ MODES = ("off", "worker", "inline")
 
 
 class Timed:
-    """The controller with each update's wall time kept (ms)."""
+    """The controller with each update's wall time and the CPU time of its thread kept (ms): the
+    wall time holds what the other processes of a loaded machine take of the cores meanwhile,
+    the CPU time what the update itself costs."""
 
     def __init__(self, controller: ModelKeepingController):
         self.controller = controller
         self.update_ms: list[float] = []
         self.keeper_ms: list[float] = []
+        self.update_cpu_ms: list[float] = []
 
     def __getattr__(self, name: str):
         return getattr(self.controller, name)
 
     def update(self, measured_lpm: np.ndarray) -> np.ndarray:
-        began = time.perf_counter()
+        began, began_cpu = time.perf_counter(), time.thread_time()
         table = self.controller.update(measured_lpm)
         self.update_ms.append(1e3 * (time.perf_counter() - began))
+        self.update_cpu_ms.append(1e3 * (time.thread_time() - began_cpu))
         # the ILC's own learning step (ilc.last_update_s; the swapped-in one's after a swap):
         # the rest is the keeper's (submitting, taking a result in, the warm start)
         self.keeper_ms.append(self.update_ms[-1] - 1e3 * self.controller.inner.last_update_s)
@@ -97,12 +101,14 @@ def run(mode: str, periods: int, runner: ProcessRunner, realtime: bool) -> dict:
         "update_ms_p99": float(np.percentile(update, 99)), "update_ms_max": float(update.max()),
         "keeper_ms_p99": float(np.percentile(timed.keeper_ms, 99)),
         "keeper_ms_max": float(max(timed.keeper_ms)),
+        "update_cpu_ms_p50": float(np.percentile(timed.update_cpu_ms, 50)),
+        "update_cpu_ms_p99": float(np.percentile(timed.update_cpu_ms, 99)),
         "adoptions": [(h["tested_after_period"], h["period"]) for h in keeper.history], "tests": keeper.tests,
         "error": keeper.last_error,
         "true_mean_pct_last5": [period_error(r.true_flow_lpm, reference, 1000.0).mean_pct
                                 for r in results[-5:]],
         "measured_mean_pct_last5": [r.error.mean_pct for r in results[-5:]], "update_ms": update.tolist(),
-        "keeper_ms": timed.keeper_ms,
+        "keeper_ms": timed.keeper_ms, "update_cpu_ms": timed.update_cpu_ms,
     }
 
 
@@ -119,13 +125,14 @@ def main() -> int:
         rows = [run(mode, args.periods, runner, args.realtime) for mode in MODES]
     finally:
         runner.close()
-    print(f"{'mode':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'keeper p99/max':>14}  "
-          "adoptions (test -> swap)  last 5 periods true / measured mean %")
+    print(f"{'mode':>7} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'CPU p50/p99':>12} "
+          f"{'keeper p99/max':>14}  adoptions (test -> swap)  last 5 periods true / measured mean %")
     for row in rows:
         series = " ".join(f"{t:.2f}/{m:.2f}" for t, m in zip(row["true_mean_pct_last5"],
                                                               row["measured_mean_pct_last5"], strict=True))
         print(f"{row['mode']:>7} {row['update_ms_p50']:7.2f} {row['update_ms_p99']:7.2f} "
-              f"{row['update_ms_max']:7.1f} {row['keeper_ms_p99']:6.2f}/{row['keeper_ms_max']:<7.1f}"
+              f"{row['update_ms_max']:7.1f} {row['update_cpu_ms_p50']:5.2f}/{row['update_cpu_ms_p99']:<6.2f} "
+              f"{row['keeper_ms_p99']:6.2f}/{row['keeper_ms_max']:<7.1f}"
               f"  {row['adoptions']!s:<24}  {series}")
     out = ROOT / "bench" / "results" / "refinement_timing.json"
     result = {"periods": args.periods, "realtime": args.realtime, "gain": GAIN, "resonance": RESONANCE,
