@@ -105,4 +105,8 @@ def test_reidentify_in_the_running_twin_graph(firmware_built, tmp_path):
         assert abs(100.0 * (through[name] / reference[name] - 1.0)) <= goal, (name, through, reference)
     learned = [row for row in after if row.get("learned") == 1.0]
     print("after:", [round(row["mean_pct"], 3) for row in after])
+    # the restart from rest is the supervisor's own: its transient's periods (2 on this model,
+    # core.period_cut.transient_periods) are not learned, whatever the gap to the old grid
+    scored = [row for row in after if np.isfinite(row["mean_pct"])]
+    assert all(row.get("learned") != 1.0 for row in scored[:2]), after
     assert len(learned) >= 2 and all(row["mean_pct"] < 1.0 for row in learned), after

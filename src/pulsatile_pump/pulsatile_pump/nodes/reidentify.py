@@ -257,6 +257,8 @@ def serve(supervisor: Any, request: Any, response: Any) -> Any:
     # the programme's samples are not periods of the table: drop them and the period they cut
     supervisor.ignore_flow_before_s = identification.last_sample_s
     supervisor.forget_samples()
+    supervisor.restarting_from_rest("period after a re-identification (the pump starts from rest)",
+                                    identification.last_sample_s)
     params = {**result.model.to_parameters("model."), **result.learning_prior_parameters()}
     supervisor.rebuild_cold = True  # the programme ends with the pump standing: learn from rest
     try:

@@ -110,6 +110,8 @@ class RunToRunSupervisor(Node):
         self._skip_next = ""  # why the next periods start with a transient (not learned)
         self._skip_left = 0  # how many (core.period_cut.transient_periods)
         self._skip_from: float | None = None  # start of the period the skip came from, rig s
+        self._skip_known = False  # the skip is of a restart this node made (not cancelled below)
+        self._skip_known_from = -np.inf  # rig s: the restart; periods before it are not counted
         self.last_error = ""
         self._times: list[np.ndarray] = []
         self._flows: list[np.ndarray] = []
@@ -377,6 +379,15 @@ class RunToRunSupervisor(Node):
         self._skip_next, self._skip_left = f"{reason} (one of the {count} its transient reaches)", count
         self._skip_from = None
 
+    def restarting_from_rest(self, reason: str, from_s: float) -> None:
+        """The pump restarts from rest at this node's request, at rig time from_s or later (a
+        re-identification's programme ends with it standing): the periods its transient reaches
+        are not learned, counted from the first that starts at from_s (those before it are the
+        programme's, not learned either), and a gap that happens to be whole periods long is no
+        missed sync edge (the pump did not play on)."""
+        self._skip_after(reason)
+        self._skip_known, self._skip_known_from = True, float(from_s)
+
     def _score(self, index: int, start: float, t_s: np.ndarray, flow_m3s: np.ndarray, length: int,
                problem: str) -> None:
         """Score one period (`length` DAQ samples onto the table's N); learn from it only when
@@ -390,13 +401,16 @@ class RunToRunSupervisor(Node):
             "period_index": float(index), "start_time_s": start, "samples": float(n - period.missing)
         }
         if self._skip_from is not None:  # the first period after one that ended wrong
-            if self.lengths.edges_missed(round((start - self._skip_from) * self.rate_hz)):
+            gap = round((start - self._skip_from) * self.rate_hz)
+            if not self._skip_known and self.lengths.edges_missed(gap):
                 self._skip_left = 0  # whole periods later: its next edge was missed while the
                 # pump played on (core.period_cut.PeriodLengths.edges_missed), no restart
             self._skip_from = None
         if self._skip_left > 0:
             period.problems.append(self._skip_next)
-            self._skip_left -= 1
+            if not (self._skip_known and start < self._skip_known_from):
+                self._skip_left -= 1
+            self._skip_known = self._skip_known and self._skip_left > 0
         if problem:  # the rig stopped or reset inside it: the next periods start from that
             period.problems.append(problem)
             self._skip_after("period after one that did not end where this clock's periods end")
