@@ -37,6 +37,28 @@ def mismatched_plant(plant: PumpModel, slow_pole_factor: float = 1.0, gain_facto
     return replace(plant, numerator=numerator, denominator=tuple(float(v) for v in denominator), name=label)
 
 
+def moved_resonance(plant: PumpModel, frequency_factor: float = 1.0,
+                    damping_factor: float = 1.0) -> PumpModel:
+    """The plant with its resonance (every complex pole pair) moved: natural frequency times
+    frequency_factor, damping ratio times damping_factor (capped below 1); DC gain, zeros and
+    real poles kept. The ways a model misplaces a rig's resonance (issue 12: +-30 %, x0.3-3)."""
+    require_range("frequency_factor", frequency_factor, 0.2, 5.0)
+    require_range("damping_factor", damping_factor, 0.05, 20.0)
+    poles = plant.poles.copy()
+    pairs = np.abs(poles.imag) > 1e-9
+    if not np.any(pairs):
+        raise PumpConfigError("plant.denominator", list(plant.denominator),
+                              "a complex pole pair (a resonance)")
+    natural = np.abs(poles[pairs]) * frequency_factor
+    damping = np.clip(-poles[pairs].real / np.abs(poles[pairs]) * damping_factor, 1e-4, 0.999)
+    poles[pairs] = natural * (-damping + 1j * np.sign(poles[pairs].imag) * np.sqrt(1.0 - damping**2))
+    denominator = np.real(np.poly(poles)) * plant.denominator[0]
+    numerator = np.asarray(plant.numerator) * denominator[-1] / plant.denominator[-1]
+    label = f"{plant.name}_resonance{frequency_factor:g}_damping{damping_factor:g}"
+    return replace(plant, numerator=tuple(float(v) for v in numerator),
+                   denominator=tuple(float(v) for v in denominator), name=label)
+
+
 @dataclass(frozen=True)
 class RigScenario:
     """A named simulated rig."""
