@@ -114,9 +114,11 @@ def run_case(task: tuple) -> dict:
                                              sensor=config.sensor)
     reference = controller.reference_lpm
     first_report: dict = {}
+    reported: list[bool] = []
 
     def on_period(_result) -> None:
         text = controller.model_mismatch()
+        reported.append(bool(text))
         if text and not first_report:
             first_report.update({"period": controller.periods_seen - 1, "text": text})
 
@@ -135,7 +137,8 @@ def run_case(task: tuple) -> dict:
         "learned_noise_bound_pct": band,
         "last_true_pct": float(true[-1]), "last_measured_pct": float(measured[-1]),
         "first_mismatch_period": first_report.get("period"), "first_mismatch": first_report.get("text", ""),
-        "last_mismatch": controller.model_mismatch(), "changes_detected": controller.law.changes_detected,
+        "last_mismatch": controller.model_mismatch(), "periods_reported": int(sum(reported)),
+        "changes_detected": controller.law.changes_detected,
         "true_mean_pct": true.round(4).tolist(), "true_max_pct": true_max.round(4).tolist(),
         "measured_mean_pct": measured.round(4).tolist(),
     })

@@ -317,3 +317,40 @@ def test_noise_in_the_loop_is_the_learned_band_of_the_noise_taken_back_through_t
         spread[cutoff] = float(np.std(in_loop))
     assert 0.0 < spread[160.0] < np.std(noise)
     assert spread[10.0] > 1.03 * spread[160.0], spread  # about 6 % more: the metric's filter is at 10 Hz too
+
+
+@pytest.fixture(scope="module")
+def first_order_model():
+    """identify_rig restricted to one pole on the default (third-order) rig: what it picked on
+    noisy data (issue 12)."""
+    from dataclasses import replace
+
+    from pulsatile_pump.core.identification.config import IdentificationConfig
+
+    config = replace(IdentificationConfig.load(), candidate_poles=(1,), candidate_zeros=(0,))
+    return identify_rig(SimulatedRig.load(config_file("sim_rig.yaml")), config).model
+
+
+def test_a_first_order_model_is_reported_where_it_misses_the_resonance(first_order_model):
+    """The rig's 6.3 Hz resonance missing from the model: by period 5 model_mismatch says the model
+    is off near it, with the gain the rig has there over the model (x1.66 at 4 Hz from the two
+    transfer functions; the law's g^ said x1.29 at 1 Hz, where it is 1.03, or x7.8 at 5 Hz,
+    where it is 2.6), and advises re-identifying."""
+    controller = IterativeLearningController(first_order_model, WAVEFORM)
+    rig = default_rig()
+    run_closed_loop(rig, controller, 6)
+    report = controller.state()["model_mismatch"]
+    assert "re-identify" in report, report
+    worst_hz = float(report.split("worst at ")[1].split(" Hz")[0])
+    worst_gain = float(report.split("gain x")[-1].split(",")[0])
+    true_gain = abs(rig.plant.frequency_response(worst_hz) / first_order_model.frequency_response(worst_hz))
+    assert 3.0 <= worst_hz <= 8.0 and abs(worst_gain / true_gain - 1.0) < 0.15, (report, true_gain)
+
+
+def test_the_right_model_is_not_reported_in_30_periods(model):
+    """The identified model on its rig: no period's status says the model is off."""
+    controller = IterativeLearningController(model, WAVEFORM)
+    reports = []
+    run_closed_loop(default_rig(seed=7), controller, 30,
+                    on_period=lambda _result: reports.append(controller.model_mismatch()))
+    assert not any(reports), [r for r in reports if r][:1]

@@ -90,7 +90,6 @@ def test_ratio_of_rig_to_model_is_estimated_without_bias_from_the_innovations():
         theta = theta - true_ratio * step[0]
     assert abs(law.ratio[0] - true_ratio) < 0.1, law.ratio
     assert abs(theta) < 3.0
-    assert law.mismatch() and law.mismatch()[0][0] == 0
 
 
 def test_with_a_late_update_the_ratio_is_paired_with_the_step_that_was_played():

@@ -58,6 +58,7 @@ from ..waveform import FourierWaveform
 from .inversion import periodic_inversion_duty
 from .learning_law import HarmonicLearningLaw, LawSettings, ratio_prior_variance
 from .lifted import LiftedWiener
+from .model_check import ModelCheck
 from .periodic import cubic_bspline_basis, fit_to_basis
 
 MIN_SENSOR_GAIN = 1e-3  # the sensor's response is inverted only in the metric's band, floored here
@@ -202,6 +203,10 @@ class IterativeLearningController:
         self.removable_noise_gain = self._removable_noise_gain()
         self._virtual_spectrum = np.fft.rfft(self.lifted.filtered_virtual_rows, axis=0)[: self._row_band]
         self._quantisation_floor = self._quantisation_noise()
+        self.model_check = ModelCheck(
+            self.harmonic_hz, self.harmonic_hz <= self.settings.metric_cutoff_hz, *self._missed_noise(),
+            tolerance=law.mismatch_tolerance,
+        )
         self.initial_mean_duty = float(self.lifted.duty(self.coefficients).mean())
         self.periods_learned = 0
         self.periods_seen = 0
@@ -286,6 +291,41 @@ class IterativeLearningController:
         plant = np.abs(lifted.plant_response(frequency)) ** 2
         return step_counts**2 / 12.0 * slope * plant * self.removable_noise_gain
 
+    def _missed_noise(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per band bin of what the model missed (x units, ModelCheck): its variance per unit
+        variance of white sensor noise, and the PWM rounding's variance.
+
+        Sensor noise: through the metric filter and the sensor's inverse to the cost rows, over
+        the map's slope there (at the model's periodic flow of the opening table), rfft of the
+        rows: a (bins x N) matrix T, gain sum_t |T_ht|^2. The rounding (uniform, step 1/levels,
+        variance step^2/12 per sample in counts) through P and the metric filter the same way.
+        """
+        lifted = self.lifted
+        samples = self.reference_lpm.size
+        rows = lifted.rows
+        slope = lifted.slope_at_flow(lifted.filtered(lifted.flow(self.coefficients))[rows])
+        frequency = np.fft.rfftfreq(samples, d=1.0 / self.rate_hz)
+
+        def gain(response: np.ndarray, per_row: np.ndarray) -> np.ndarray:
+            kernel = np.fft.irfft(response, n=samples)
+            chain = kernel[(rows[:, None] - np.arange(samples)[None, :]) % samples] * per_row[:, None]
+            return np.sum(np.abs(np.fft.rfft(chain, axis=0)[: self._row_band]) ** 2, axis=1)
+
+        sensor = gain(lifted._filter_gain * self._sensor_inverse, 1.0 / slope)
+        step_counts = float(self.model.counts_from_duty(1.0 / self.model.actuator.levels))
+        rounding = step_counts**2 / 12.0 * gain(lifted._filter_gain * lifted.plant_response(frequency),
+                                                np.ones(rows.size))
+        return sensor, rounding
+
+    def _check_model(self, missed: np.ndarray, expected: np.ndarray, predicted_virtual: np.ndarray,
+                     noise: float) -> None:
+        """Add the period to the model check (model_check.py): what the model missed and the played
+        table's virtual flow as it predicted it, in x bins."""
+        lifted, band, rows = self.lifted, self._row_band, self.lifted.rows
+        missed_x = np.fft.rfft(missed[rows] / lifted.slope_at_flow(expected[rows]))[:band]
+        played = lifted.filtered(predicted_virtual)
+        self.model_check.add(missed_x, np.fft.rfft(played[rows])[:band], noise)
+
     def _through_sensor(self, flow_lpm: np.ndarray, previous_lpm: np.ndarray | None = None) -> np.ndarray:
         """The flow as the sensor shows it (l/min).
 
@@ -358,7 +398,8 @@ class IterativeLearningController:
         # in the period just played (measured minus its trial prediction from the start state,
         # seen through the sensor; with a delayed update the table played is an older one than
         # z, which is why the estimate is built for z rather than taken as measured)
-        predicted = lifted.flow(played_coefficients, self.start_state)
+        predicted_virtual = lifted.virtual_flow(played_coefficients, self.start_state)
+        predicted = self.model.nonlinearity.physical_flow(predicted_virtual)
         # the model's prediction is compared with the measurement through the sensor as it
         # ran (from the period before); what it missed, err, repeats from period to period
         # (what changes between periods is the model's: the table and its transient), so
@@ -377,6 +418,7 @@ class IterativeLearningController:
             step = self._learning_step(expected, error, noise)
             self.coefficients = np.clip(self.coefficients + step, lifted.lower, lifted.upper)
             self.periods_learned += 1
+            self._check_model(missed, expected, predicted_virtual, noise)
         self._played(played_coefficients)
         self.last_update_s = time.perf_counter() - started
         self.last_update_cpu_s = time.thread_time() - started_cpu
@@ -472,16 +514,10 @@ class IterativeLearningController:
         return float(gains @ power / total) if total > 0.0 else float(np.mean(gains))
 
     def model_mismatch(self) -> str:
-        """What the running estimate of the rig's response says of the model ('' if it matches)."""
-        # the harmonics the metric sees (above its cutoff a ratio says nothing a user can act on)
-        off = [item for item in self.law.mismatch()
-               if self.harmonic_hz[item[0]] <= self.settings.metric_cutoff_hz]
-        if not off:
-            return ""
-        harmonic, ratio, phase = max(off, key=lambda item: abs(self.law.ratio[item[0]] - 1.0))
-        return (f"model does not match the rig at {len(off)} harmonic(s); worst at "
-                f"{self.harmonic_hz[harmonic]:.1f} Hz: gain x{ratio:.2f}, phase {phase:+.0f} deg; "
-                "learning uses the corrected response, re-identify the rig")
+        """What the model's prediction errors say of it ('' if it predicts the rig): the test of
+        model_check.py over the harmonics up to the metric's cutoff (above it a ratio says
+        nothing a user can act on), over the periods this controller learned."""
+        return self.model_check.report()
 
     def state(self) -> dict[str, float | int | str]:
         """Plain-data state for status topics."""

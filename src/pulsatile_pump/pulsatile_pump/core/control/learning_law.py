@@ -410,13 +410,3 @@ class HarmonicLearningLaw:
         power = np.maximum(np.abs(np.asarray(table, dtype=complex)) ** 2, 1e-30)
         moment = np.maximum(np.abs(innovation) ** 2 - explained, 0.0) / power
         return np.minimum(moment, self.change_prior_variance)
-
-    def mismatch(self, significance: float = 1e-3) -> list[tuple[int, float, float]]:
-        """Harmonics where the rig's response differs from the model's, significantly and by more
-        than mismatch_tolerance: (harmonic, gain ratio |g|, phase deg)."""
-        variance = np.maximum(self.ratio_variance, 1e-30)
-        deviation = np.abs(self.ratio - 1.0)
-        wald = deviation**2 / variance  # ~ Exp(1) under g = 1 (complex Gaussian)
-        off = (wald > np.log(1.0 / significance)) & (deviation > self.settings.mismatch_tolerance)
-        return [(int(h), float(np.abs(self.ratio[h])), float(np.degrees(np.angle(self.ratio[h]))))
-                for h in np.flatnonzero(off)]
