@@ -6,13 +6,17 @@ a user has: `identify_rig` on the default rig with the shipped programme and the
 (`--model paper`: config/model.yaml, the paper's, which here is the rig's true plant). "cold"
 is what a parameter change did before: a fresh ILC that takes the pump to be at rest and knows
 nothing of it; "warm" is `ModelKeepingController.retarget` (plant state carried over, the ratio
-prior from the model's known uncertainty). Per rate: the constrained optimum (one quadrant) on
+prior from the model's known uncertainty). The ILC's ratio prior is the identification's
+(`identified_uncertainty`, what identify writes beside the model as ilc.*_uncertainty and the
+supervisor builds its ILC with); `--ratio-prior settings` gives the law's defaults, as a
+hand-written model gets them (and `--model paper` always). Per rate: the constrained optimum (one quadrant) on
 the model (what the supervisor reports, the goal's yardstick) and on the true plant, the least
 error the ILC's own table (cubic B-splines every ilc.knot_spacing_s) can give on the true plant,
 the first period within 15 % of the model's optimum (flow in the loop, before the sensor), and
 the error of each period, true and measured.
 
     nice -n 10 python -P bench/warm_start.py [--periods 12] [--model identified|paper]
+                                             [--ratio-prior identified|settings]
 
 Writes bench/results/warm_start.json.
 """
@@ -30,6 +34,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
 
+from pulsatile_pump.core.control.ilc import IlcSettings  # noqa: E402
+from pulsatile_pump.core.control.learning_law import identified_uncertainty  # noqa: E402
 from pulsatile_pump.core.control.model_keeper import ModelKeepingController, run_rate_changes  # noqa: E402
 from pulsatile_pump.core.control.modes import make_controller  # noqa: E402
 from pulsatile_pump.core.control.optimum import constrained_optimum, model_optimum  # noqa: E402
@@ -50,13 +56,19 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periods", type=int, default=12)
     parser.add_argument("--model", choices=("identified", "paper"), default="identified")
+    parser.add_argument("--ratio-prior", choices=("identified", "settings"), default="identified")
     args = parser.parse_args()
     limit_blas_threads(1)
+    known: dict[str, float] = {}  # the law's default prior (a hand-written model)
     if args.model == "paper":
         model = PumpModel.load(config_file("model.yaml"))
     else:
         rig = SimulatedRig.load(config_file("sim_rig.yaml"))
-        model = identify_rig(rig, IdentificationConfig.load(), sensor=rig.config.sensor).model
+        identified = identify_rig(rig, IdentificationConfig.load(), sensor=rig.config.sensor)
+        model = identified.model
+        if args.ratio_prior == "identified":
+            known = identified_uncertainty(identified.report["parameters"], identified.report["std_errors"])
+    settings = IlcSettings(**known)
     base = FourierWaveform.from_yaml(config_file("waveforms", "fistula_paper.yaml"))
     waveforms = [base.scaled(period_s=60.0 / bpm) for bpm in RATES_BPM]
     optimum = [model_optimum(model, w).as_dict()["optimum_1q_mean_pct"] for w in waveforms]
@@ -67,7 +79,7 @@ def main() -> int:
         sensor = rig.config.sensor
 
         def build(m, w, sensor=sensor):
-            return make_controller("ilc", m, w, 1000.0, sensor=sensor)
+            return make_controller("ilc", m, w, 1000.0, sensor=sensor, ilc=settings)
 
         keeper = ModelKeepingController(build(model, waveforms[0]), build)
         for bpm, best, results in zip(RATES_BPM, optimum, run_rate_changes(rig, keeper, waveforms,
@@ -89,7 +101,8 @@ def main() -> int:
               f"{row['true_plant_optimum_1q_mean_pct']:8.3f} {row['ilc_basis_limit_mean_pct']:6.3f} "
               f"{within:>9}  {series}")
     out = ROOT / "bench" / "results" / "warm_start.json"
-    result = {"periods": args.periods, "model": args.model, "model_parameters": model.to_parameters("model."),
+    result = {"periods": args.periods, "model": args.model, "ratio_prior": args.ratio_prior,
+              "settings": known, "model_parameters": model.to_parameters("model."),
               "within_factor": WITHIN, "rows": rows}
     out.write_text(json.dumps(result, indent=1))
     print(f"wrote {out}")

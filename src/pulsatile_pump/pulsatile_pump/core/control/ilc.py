@@ -29,8 +29,12 @@ Each period k (duty table u_k = B z_k + B d_k played from plant state s_k):
    it cancels what the change of table would ring, and at start-up (pump at rest) spends
    the first period reaching the periodic state so no transient is left to the next.
 
-- Robustness (Q) filter: the input lives on a periodic cubic B-spline basis (knots every
-  knot_spacing_s; nothing above about 1/(2 spacing) is learned, 25 Hz by default), the
+- Robustness (Q) filter: the input lives on a periodic cubic B-spline basis (knots_per_period
+  knots over the period: 50, every 20 ms at 60 beats/min; nothing above about half the knot
+  rate is learned, 25 Hz there). The count is per period, not per second: the waveform's
+  harmonics scale with the heart rate, and 20 ms knots at 75 beats/min (40 knots) could not go
+  below 0.343 % on the fistula waveform, 9 % above the plant's optimum, 50 knots 0.335 %; the
+  update costs what it does at 60 beats/min at every rate (50 coefficients). The
   error is filtered at 10 Hz, nothing above twice the metric's cutoff is learned, and lam
   damps directions the cost barely sees (it vanishes at the fixed point).
 - Limits: B-spline rows are convex combinations, so bounded coefficients give a duty within
@@ -97,7 +101,7 @@ class IlcSettings:
     resonance_uncertainty: float = LawSettings.resonance_uncertainty
     damping_uncertainty: float = LawSettings.damping_uncertainty
     mismatch_tolerance: float = LawSettings.mismatch_tolerance
-    knot_spacing_s: float = 0.02
+    knots_per_period: int = 50
     regularisation: float = 1e-4
     row_step: int = 4
     metric_cutoff_hz: float = 10.0
@@ -112,7 +116,9 @@ class IlcSettings:
 
     def __post_init__(self) -> None:
         self.law()  # refuses the law's fields out of range, naming them
-        require_range("ilc.knot_spacing_s", self.knot_spacing_s, 0.002, 0.1)
+        if int(self.knots_per_period) != self.knots_per_period:
+            raise PumpConfigError("ilc.knots_per_period", self.knots_per_period, "an integer 4..500")
+        require_range("ilc.knots_per_period", self.knots_per_period, 4, 500)
         require_range("ilc.regularisation", self.regularisation, 0.0, 1.0, low_open=True)
         require_range("ilc.row_step", self.row_step, 1, 50)
         require_range("ilc.metric_cutoff_hz", self.metric_cutoff_hz, 1.0, 100.0)
@@ -153,8 +159,7 @@ class IterativeLearningController:
         waveform.check_feasible(high_flow, low_flow)
         _, self.reference_lpm = waveform.sample(rate_hz)
         samples = self.reference_lpm.size
-        count = round(waveform.period_s / self.settings.knot_spacing_s)
-        count = max(4, min(count, samples))
+        count = min(int(self.settings.knots_per_period), samples)
         self.lifted = LiftedWiener(
             model, rate_hz, cubic_bspline_basis(samples, count), self.settings.row_step,
             self.settings.metric_cutoff_hz,
