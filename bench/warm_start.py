@@ -11,7 +11,7 @@ prior from the model's known uncertainty). The ILC's ratio prior is the identifi
 supervisor builds its ILC with); `--ratio-prior settings` gives the law's defaults, as a
 hand-written model gets them (and `--model paper` always). Per rate: the constrained optimum (one quadrant) on
 the model (what the supervisor reports, the goal's yardstick) and on the true plant, the least
-error the ILC's own table (cubic B-splines every ilc.knot_spacing_s) can give on the true plant,
+error the ILC's own table (ilc.knots_per_period cubic B-splines) can give on the true plant,
 the first period within 15 % of the model's optimum (flow in the loop, before the sensor), and
 the error of each period, true and measured.
 
