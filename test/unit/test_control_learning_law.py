@@ -220,3 +220,38 @@ def test_the_sensor_transient_at_a_period_boundary_is_not_learned_as_error():
     results = run_closed_loop(SimulatedRig(plant, quiet), controller, 8)
     true_mean = [period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct for r in results]
     assert max(true_mean[2:]) <= 2.0 * true_mean[1], true_mean
+
+
+def test_the_whole_tables_prediction_error_measures_g_where_the_steps_are_small():
+    """d = (g - 1) X + v: one observation of the whole table measures g at full size under a
+    wide prior, and an error that does not scale with X is taken as noise (covariance matching)."""
+    rng = np.random.default_rng(4)
+    law = HarmonicLearningLaw(3, 1000, ratio_prior_variance=np.full(3, 14.0**2))
+    truth = np.array([1.2, 7.1 * np.exp(2.5j), 0.7])
+    table = np.array([50.0, 8.0 + 3.0j, 20.0])
+    variance = np.full(3, 0.04)
+    law.observe_table((truth - 1.0) * table + complex_noise(rng, variance, 3), table, variance)
+    sd = np.sqrt(law.ratio_variance)
+    assert np.all(np.abs(law.ratio - truth) < 4.0 * sd) and np.all(sd < 0.05), (law.ratio, sd)
+    # a second period whose error at harmonic 2 holds something else, 30 times the noise: not
+    # taken as certain evidence of g (the regression widens rather than jumping there)
+    before = law.ratio.copy()
+    odd = (truth - 1.0) * table + np.array([0.0, 0.0, 6.0])
+    law.observe_table(odd, table, variance)
+    assert abs(law.ratio[2] - before[2]) < 0.5 * 6.0 / abs(table[2])
+
+
+def test_a_wrong_gain_model_is_corrected_at_the_harmonics_above_its_resonance():
+    """A model of 1/1.2 the rig's gain with the settings' prior (sd g 14 at 8 Hz): regressed on
+    the steps alone g^ there wandered to x3-8 at -140 deg (seed 3) and the error climbed from
+    0.26 % to 2.8 % at periods 8-19; measured from the whole table it is right at once."""
+    base = SimulatedRig.load(config_file("sim_rig.yaml"))
+    rig = SimulatedRig(base.plant, replace(base.config, seed=3))
+    controller = IterativeLearningController(mismatched_plant(base.plant, gain_factor=1.0 / 1.2), WAVEFORM,
+                                             sensor=base.config.sensor)
+    results = run_closed_loop(rig, controller, 12)
+    true_mean = [period_error(r.true_flow_lpm, controller.reference_lpm, 1000.0).mean_pct for r in results]
+    ratio = controller.law.ratio[1:9]  # 1-8 Hz: the rig's is 1.2 at every harmonic
+    assert np.all(np.abs(np.angle(ratio, deg=True)) < 30.0), ratio
+    assert np.all(np.abs(np.abs(ratio) - 1.2) < 0.4), ratio
+    assert max(true_mean[2:]) <= 2.0 * true_mean[1] and max(true_mean[8:]) < 0.2, true_mean

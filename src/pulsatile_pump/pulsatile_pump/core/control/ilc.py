@@ -322,14 +322,31 @@ class IterativeLearningController:
                                                 np.ones(rows.size))
         return sensor, rounding
 
-    def _check_model(self, missed: np.ndarray, expected: np.ndarray, predicted_virtual: np.ndarray,
-                     noise: float) -> None:
-        """Add the period to the model check (model_check.py): what the model missed and the played
-        table's virtual flow as it predicted it, in x bins."""
+    def _prediction_error(self, missed: np.ndarray, expected: np.ndarray,
+                          predicted_virtual: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the model missed of the played period and the played table's virtual flow as it
+        predicted it, in x bins (model_check.py; the law measures g from them as well)."""
         lifted, band, rows = self.lifted, self._row_band, self.lifted.rows
         missed_x = np.fft.rfft(missed[rows] / lifted.slope_at_flow(expected[rows]))[:band]
         played = lifted.filtered(predicted_virtual)
-        self.model_check.add(missed_x, np.fft.rfft(played[rows])[:band], noise)
+        return missed_x, np.fft.rfft(played[rows])[:band]
+
+    def _transient_uncertainty(self, played_coefficients: np.ndarray) -> np.ndarray:
+        """Variance (x bins) of the model's error on the transient of the played period.
+
+        The period started where the model's state said, not on the table's periodic orbit: x
+        = X_periodic + T, T = the free response of the start state's offset from the orbit. T is
+        no periodic signal, so the rig's response over the model's at the harmonics (g) does not
+        scale it, and the model's start state is its own estimate; its error is taken as large as
+        the model's stated response errors allow (ratio prior variance |T_h|^2). After a start
+        from rest, with a late update, a resonance misplaced by 10 % had read as g^ 166 deg off
+        at 7 Hz from the first period alone (sd 0.24) and rung for 10 periods.
+        """
+        lifted, band, rows = self.lifted, self._row_band, self.lifted.rows
+        transient = (lifted.virtual_flow(played_coefficients, self.start_state)
+                     - lifted.virtual_flow(played_coefficients))
+        spectrum = np.fft.rfft(lifted.filtered(transient)[rows])[:band]
+        return self.law.ratio_prior_variance * np.abs(spectrum) ** 2
 
     def _through_sensor(self, flow_lpm: np.ndarray, previous_lpm: np.ndarray | None = None) -> np.ndarray:
         """The flow as the sensor shows it (l/min).
@@ -420,10 +437,13 @@ class IterativeLearningController:
         noise = lifted.noise_variance(measured)
         self.last_noise_rms_lpm = float(np.sqrt(noise))
         if self.periods_seen >= self.settings.skip_periods:
+            missed_x, table_x = self._prediction_error(missed, expected, predicted_virtual)
+            self.law.observe_table(missed_x, table_x, self.model_check.variance(noise)
+                                   + self._transient_uncertainty(played_coefficients))
             step = self._learning_step(expected, error, noise)
             self.coefficients = np.clip(self.coefficients + step, lifted.lower, lifted.upper)
             self.periods_learned += 1
-            self._check_model(missed, expected, predicted_virtual, noise)
+            self.model_check.add(missed_x, table_x, noise)
         self._played(played_coefficients)
         self.last_update_s = time.perf_counter() - started
         self.last_update_cpu_s = time.thread_time() - started_cpu

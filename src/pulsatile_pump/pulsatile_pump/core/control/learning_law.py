@@ -25,6 +25,17 @@ explains is taken as noise of this regression (covariance matching). The caller
 steps on the model corrected by g^ with var g |u|^2 in the cost; the law carries var g |u|^2
 into the next prior of theta.
 
+g has a second measurement each learned period, at full size (`observe_table`): what the model
+missed of the whole played table, d = (g - 1) X + v (model_check.py; X the table's virtual flow as
+the model predicts it from the state the period started in, v the sensor noise and the PWM
+rounding through the same chain), taken before the period's innovation. The steps u are what
+the law decides to remove, small where g is uncertain (a resonance the model misplaces, or
+none at all in a first-order model), and g regressed on them alone wandered where the prior is
+wide (x3-8 at -140 deg for a true x1.2 at 8 Hz, confidently: sd 1.2); X is the table itself.
+Covariance matching there too: what the model misses that does not scale with X (the map's error
+leaking over harmonics, the dead band, a transient it rings differently) widens this regression
+instead of moving g^.
+
 A change of the rig (a load step, a clamp, a swapped test section) shows as an innovation the
 model does not expect: under it |nu_h|^2/(P_h + R_h) is Exp(1) per harmonic, so the detector
 tests (a) their sum over the H harmonics, chi-square with 2H degrees of freedom, and (b) their
@@ -364,6 +375,34 @@ class HarmonicLearningLaw:
                                              else self._to_flow(self.ratio * u))
         self.prior = (self.prior + self.process
                       + self._virtual_scale**2 * self.ratio_variance * np.abs(u) ** 2)
+
+    def observe_table(self, missed: np.ndarray, table: np.ndarray, variance: np.ndarray) -> None:
+        """Kalman update of g from what the model missed of the whole played table (x bins).
+
+        d_h = (g_h - 1) X_h + v_h (model_check.py: the model's prediction of the period from the
+        state it started in against the measurement through the sensor's inverse and the map's
+        slope; X_h the played table's virtual flow as the model predicts it, v the sensor noise
+        and the PWM rounding through the same chain, `variance`). X is the whole table, not its
+        change: where the prior is wide (a resonance the model misplaces) the steps are small
+        and g regressed on them alone wandered far (x3-8 at -140 deg for a true x1.2 at 8 Hz,
+        and a sd of 1.2 that held it there), while X measures g at full size from the first
+        learned period. What the model misses that does not scale with X (the map's error
+        leaking over harmonics, the dead band, a transient it rings differently) is taken as
+        noise of this regression where it exceeds what g's uncertainty and v explain
+        (covariance matching, as for the steps). The prediction of the next measured period is
+        moved by what the new g^ says the step played did (as `_update_ratio` does).
+        """
+        table = np.asarray(table, dtype=complex)
+        residual = np.asarray(missed, dtype=complex) - (self.ratio - 1.0) * table
+        old_ratio, old_variance = self.ratio, self.ratio_variance
+        power = np.abs(table) ** 2
+        noise = np.maximum(np.maximum(np.asarray(variance, dtype=float), 1e-30),
+                           np.abs(residual) ** 2 - power * old_variance)
+        gain = old_variance * np.conj(table) / (power * old_variance + noise)
+        self.ratio = old_ratio + gain * residual
+        self.ratio_variance = old_variance * noise / (power * old_variance + noise)
+        if self._played is not None and self.prior is not None:
+            self.prior_mean = self.prior_mean - self._to_flow((self.ratio - old_ratio) * self._played)
 
     def step_factor(self) -> np.ndarray:
         """c_h = conj(g^)/(|g^|^2 + var g): per harmonic, the step that minimises the expected

@@ -68,10 +68,15 @@ class ModelCheck:
         self.since_period = int(period)
         self.periods = 0
 
+    def variance(self, noise_variance: float) -> np.ndarray:
+        """R_h of what the model missed (x bins) at this sensor noise variance per sample
+        ((l/min)^2): the noise through the chain and the PWM rounding."""
+        return np.maximum(noise_variance * self.noise_gain + self.rounding_variance, 1e-30)
+
     def add(self, missed_x: np.ndarray, table_x: np.ndarray, noise_variance: float) -> None:
         """One period: what the model missed and the played table's virtual flow (x bins), and
         the sensor noise variance per sample the period showed ((l/min)^2)."""
-        variance = np.maximum(noise_variance * self.noise_gain + self.rounding_variance, 1e-30)
+        variance = self.variance(noise_variance)
         table = np.asarray(table_x, dtype=complex)
         self._cross += np.conj(table) * np.asarray(missed_x, dtype=complex) / variance
         self._power += np.abs(table) ** 2 / variance
