@@ -17,7 +17,6 @@ Writes bench/results/relearn_trace_<rig>_q<quadrants>.json (every period, every 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import sys
 from dataclasses import replace
@@ -39,13 +38,10 @@ from pulsatile_pump.core.model import PumpModel  # noqa: E402
 from pulsatile_pump.core.paths import config_file  # noqa: E402
 from pulsatile_pump.core.rig import SimulatedRig  # noqa: E402
 
-
-def population():
-    """bench/robustness.py (one definition of the population and its set-up)."""
-    spec = importlib.util.spec_from_file_location("robustness", ROOT / "bench" / "robustness.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+# robustness.py's population and set-up, reused: bench/ goes last on the path (bench/control.py
+# would shadow python-control if it came first)
+sys.path.append(str(ROOT / "bench"))
+import robustness  # noqa: E402
 
 
 def rig_ratio(rig: PumpModel, model: PumpModel, reference_lpm: np.ndarray,
@@ -107,7 +103,7 @@ def main() -> int:
                         help="first and last period printed")
     parser.add_argument("--harmonics", default="0,1,2,3,4,5,6,7", help="harmonics printed (all are written)")
     args = parser.parse_args()
-    bench = population()
+    bench = robustness
     rng = np.random.default_rng(args.seed)
     base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
     draws = [bench.draw_rig(rng, base) for _ in range(args.rigs)]
