@@ -14,6 +14,9 @@ the measured flow: period 1's error (the first period played from the model once
 the worst later period, bounded (no period after the first above twice period 1; also with the
 band learned noise can add, robustness.learned_noise_bound, as the population bench judges),
 the first period whose `state()["model_mismatch"]` names the model as off, and what it says.
+`--controller keeper` runs each case as the supervisor does: the ILC inside the
+ModelKeepingController with refinement on (the model refined from the periods and adopted when
+its test says so), in lockstep.
 
     nice -n 10 python -P bench/wrong_models.py [--rigs 0,1,2] [--seeds 1 2 3] [--periods 30] [--jobs 2]
                                                [--cases first_order,gain_0.7] [--quadrants 1 4]
@@ -43,7 +46,9 @@ import robustness  # noqa: E402
 from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
 from pulsatile_pump.core.control.ilc import IlcSettings, IterativeLearningController  # noqa: E402
 from pulsatile_pump.core.control.learning_law import identified_uncertainty  # noqa: E402
+from pulsatile_pump.core.control.model_keeper import ModelKeepingController  # noqa: E402
 from pulsatile_pump.core.control.modes import with_quadrants  # noqa: E402
+from pulsatile_pump.core.control.refinement_worker import IlcBuilder, InlineRunner  # noqa: E402
 from pulsatile_pump.core.control.scenarios import mismatched_plant, moved_resonance  # noqa: E402
 from pulsatile_pump.core.identification import identify_rig  # noqa: E402
 from pulsatile_pump.core.identification.config import IdentificationConfig  # noqa: E402
@@ -98,7 +103,7 @@ def identify(plant: PumpModel, config: RigConfig) -> dict:
 
 
 def run_case(task: tuple) -> dict:
-    rig_label, plant, config, models, case, quadrants, seed, periods, ratio_prior = task
+    rig_label, plant, config, models, case, quadrants, seed, periods, ratio_prior, keeping = task
     limit_blas_threads(1)
     row = {"rig": rig_label, "case": case, "quadrants": quadrants, "seed": seed}
     try:
@@ -112,6 +117,10 @@ def run_case(task: tuple) -> dict:
     rig_config = replace(config, seed=seed)
     controller = IterativeLearningController(model, WAVEFORM, settings=IlcSettings(**known),
                                              sensor=config.sensor)
+    if keeping:  # as the supervisor runs it: the model refined from the periods and adopted when
+        # the test says so (model_keeper.py), in lockstep (the rebuild inside the update)
+        controller = ModelKeepingController(controller, IlcBuilder.like(controller), refining=True,
+                                            waits=True, runner=InlineRunner())
     reference = controller.reference_lpm
     first_report: dict = {}
     reported: list[bool] = []
@@ -156,6 +165,9 @@ def main() -> int:
     parser.add_argument("--quadrants", type=int, nargs="+", default=[1, 4], choices=[1, 4])
     parser.add_argument("--cases", default=",".join(CASES))
     parser.add_argument("--ratio-prior", choices=["settings", "identified"], default="settings")
+    parser.add_argument("--controller", choices=["ilc", "keeper"], default="ilc",
+                        help="the ILC alone, or as the supervisor runs it: with the model kept current "
+                             "(ModelKeepingController, refinement on, lockstep)")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", default=str(ROOT / "bench" / "results" / "wrong_models.json"))
     args = parser.parse_args()
@@ -186,7 +198,7 @@ def main() -> int:
                 for seed in args.seeds:
                     rig_seed = seed if index is None else (draws[index]["seed"] + seed) % 100000
                     tasks.append((label, plant, config, models, case, quadrants, rig_seed, args.periods,
-                                  args.ratio_prior))
+                                  args.ratio_prior, args.controller == "keeper"))
     print(f"identified {len(identified)} rigs ({time.time() - started:.0f} s); {len(tasks)} runs", flush=True)
     rows = []
     with ProcessPoolExecutor(max_workers=max(1, min(args.jobs, 2))) as pool:
@@ -219,7 +231,8 @@ def main() -> int:
           f"{summary['wrong_model_reported']} of {summary['wrong_model_runs']}; right model reported (false) "
           f"{summary['right_model_false_reports']} of {summary['right_model_runs']}")
     out = {"periods": args.periods, "seeds": args.seeds, "population_seed": args.population_seed,
-           "ratio_prior": args.ratio_prior, "cases": cases, "rigs": identified, "summary": summary,
+           "ratio_prior": args.ratio_prior, "controller": args.controller,
+           "cases": cases, "rigs": identified, "summary": summary,
            "rows": rows}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=float))
