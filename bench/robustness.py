@@ -15,10 +15,12 @@ the rig/model ratio from what the identification knows (its parameters' standard
 model gets (gain +-30 %, resonance +-30 %, damping x3). `--delay-periods 1` runs the rigs as
 the Arduino, the realtime sim_pump and the twin do (period k's update lands at the boundary
 after k + 1; the ILC with update_delay_periods = 1); the load step then lands under the tables
-in flight.
+in flight. `--controller keeper` runs each rig as the supervisor does: the ILC inside the
+ModelKeepingController with refinement on (its default), in lockstep.
 
     python -P bench/robustness.py [--rigs 50] [--jobs 2] [--periods 30] [--quadrants 1 4] [--only 3,7]
                                   [--ratio-prior identified|settings] [--delay-periods 0..3]
+                                  [--controller ilc|keeper]
 
 Writes bench/results/robustness.json (keys as the issue lists them; robustness_delay1.json with
 --delay-periods 1).
@@ -42,8 +44,10 @@ sys.path.insert(0, str(ROOT / "src" / "pulsatile_pump"))
 from pulsatile_pump.core.closed_loop import run_closed_loop  # noqa: E402
 from pulsatile_pump.core.control.ilc import IlcSettings, IterativeLearningController  # noqa: E402
 from pulsatile_pump.core.control.learning_law import identified_uncertainty  # noqa: E402
+from pulsatile_pump.core.control.model_keeper import ModelKeepingController  # noqa: E402
 from pulsatile_pump.core.control.modes import with_quadrants  # noqa: E402
 from pulsatile_pump.core.control.optimum import constrained_optimum  # noqa: E402
+from pulsatile_pump.core.control.refinement_worker import IlcBuilder, InlineRunner  # noqa: E402
 from pulsatile_pump.core.control.scenarios import changed_rig  # noqa: E402
 from pulsatile_pump.core.errors import PumpConfigError  # noqa: E402
 from pulsatile_pump.core.identification import identify_rig  # noqa: E402
@@ -157,8 +161,8 @@ class StepAtPeriod:
         return self.rig.run(table)
 
 
-def run_rig(task: tuple[int, dict, int, int, str, int]) -> dict:
-    index, draw, quadrants, periods, ratio_prior, delay = task
+def run_rig(task: tuple[int, dict, int, int, str, int, bool]) -> dict:
+    index, draw, quadrants, periods, ratio_prior, delay, keeping = task
     limit_blas_threads(1)
     base = SimulatedRig.load(config_file("sim_rig.yaml")).plant
     config = config_of(draw)
@@ -184,6 +188,9 @@ def run_rig(task: tuple[int, dict, int, int, str, int]) -> dict:
             known = identified_uncertainty(identified.report["parameters"], identified.report["std_errors"])
         settings = IlcSettings(update_delay_periods=delay, **known)
         controller = IterativeLearningController(model, WAVEFORM, settings=settings, sensor=config.sensor)
+        if keeping:  # as the supervisor runs it: the model kept current (model_keeper.py), lockstep
+            controller = ModelKeepingController(controller, IlcBuilder.like(controller), refining=True,
+                                                waits=True, runner=InlineRunner())
     except PumpConfigError as exc:
         row.update({"error": str(exc)})
         return row
@@ -268,6 +275,9 @@ def main() -> int:
                              "(identified_uncertainty) or the settings' defaults")
     parser.add_argument("--delay-periods", type=int, default=0, choices=[0, 1, 2, 3],
                         help="update_delay_periods of the rig and the ILC (1: a rig that does not wait)")
+    parser.add_argument("--controller", choices=["ilc", "keeper"], default="ilc",
+                        help="the ILC alone, or as the supervisor runs it (ModelKeepingController, "
+                             "refinement on, lockstep)")
     parser.add_argument("--out", default=None,
                         help="default bench/results/robustness.json (robustness_delay<D>.json with a delay)")
     args = parser.parse_args()
@@ -280,12 +290,13 @@ def main() -> int:
     chosen = {int(v) for v in args.only.split(",") if v} or set(range(args.rigs))
     out: dict = {"seed": args.seed, "periods": args.periods, "step_at_period": STEP_AT,
                  "margin_pp": MARGIN_PP, "ratio_prior": args.ratio_prior,
-                 "delay_periods": args.delay_periods}
+                 "delay_periods": args.delay_periods, "controller": args.controller}
     started = time.time()
     with ProcessPoolExecutor(max_workers=max(1, min(args.jobs, 2))) as pool:
         for quadrants, key in ((q, QUADRANT_KEYS[q]) for q in args.quadrants):
             rows = []
-            tasks = [(i, d, quadrants, args.periods, args.ratio_prior, args.delay_periods)
+            tasks = [(i, d, quadrants, args.periods, args.ratio_prior, args.delay_periods,
+                      args.controller == "keeper")
                      for i, d in enumerate(draws) if i in chosen]
             for row in pool.map(run_rig, tasks):
                 rows.append(row)
