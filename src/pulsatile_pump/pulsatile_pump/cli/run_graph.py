@@ -382,6 +382,16 @@ class GraphMonitor:
             time.sleep(0.05)
         return False
 
+    def wait_for_subscribers(self, topics, timeout_s: float, count: int = 1, abort=None) -> bool:
+        """Wait until each relative topic has `count` subscriptions discovered (then a little more)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not (abort is not None and abort()):
+            if all(self.node.count_subscribers(t) >= count for t in topics):
+                time.sleep(0.3)  # discovery seen; give matching a moment
+                return True
+            time.sleep(0.05)
+        return False
+
     def wait_for_recorder(self, timeout_s: float) -> bool:
         """After the pump finished: wait until the recorder has every flow sample the pump sent."""
         pump = self.wait_for_status("sim_pump", lambda s: s.get("state") == "finished", min(timeout_s, 5.0))
@@ -439,8 +449,17 @@ def run(
         def died() -> bool:
             return bool(graph.failed())
 
+        def controllers_seen() -> bool:
+            """The supervisor publishes, and (when recording) the recorder's subscription to its
+            metrics is discovered beside this monitor's: a lockstep run of a few periods lasts
+            less than a late match, and a bag had none of them (test_graph, once in three runs)."""
+            seen = monitor.wait_for_publishers(("period_metrics",), 60.0, abort=died)
+            if options.record:
+                seen = monitor.wait_for_subscribers(("period_metrics",), 60.0, count=2, abort=died) and seen
+            return seen
+
         graph.start(
-            lambda: monitor.wait_for_publishers(("period_metrics",), 60.0, abort=died),
+            controllers_seen,
             before_pump=lambda: monitor.wait_for_publishers(("flow",), 60.0, abort=died),
         )
         if not quiet:
