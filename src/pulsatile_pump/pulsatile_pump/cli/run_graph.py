@@ -374,9 +374,12 @@ class GraphMonitor:
 
     def wait_for_publishers(self, topics, timeout_s: float, count: int = 1, abort=None) -> bool:
         """Wait until each relative topic has `count` publishers discovered (then a little more)."""
+        return self._wait_for_endpoints(self.node.count_publishers, topics, timeout_s, count, abort)
+
+    def _wait_for_endpoints(self, counted, topics, timeout_s: float, count: int, abort) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not (abort is not None and abort()):
-            if all(self.node.count_publishers(t) >= count for t in topics):
+            if all(counted(t) >= count for t in topics):
                 time.sleep(0.3)  # discovery seen; give matching a moment
                 return True
             time.sleep(0.05)
@@ -384,13 +387,7 @@ class GraphMonitor:
 
     def wait_for_subscribers(self, topics, timeout_s: float, count: int = 1, abort=None) -> bool:
         """Wait until each relative topic has `count` subscriptions discovered (then a little more)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not (abort is not None and abort()):
-            if all(self.node.count_subscribers(t) >= count for t in topics):
-                time.sleep(0.3)  # discovery seen; give matching a moment
-                return True
-            time.sleep(0.05)
-        return False
+        return self._wait_for_endpoints(self.node.count_subscribers, topics, timeout_s, count, abort)
 
     def wait_for_recorder(self, timeout_s: float) -> bool:
         """After the pump finished: wait until the recorder has every flow sample the pump sent."""
