@@ -331,7 +331,8 @@ class IterativeLearningController:
         played = lifted.filtered(predicted_virtual)
         return missed_x, np.fft.rfft(played[rows])[:band]
 
-    def _transient_uncertainty(self, played_coefficients: np.ndarray) -> np.ndarray:
+    def _transient_uncertainty(self, played_coefficients: np.ndarray,
+                               played_virtual: np.ndarray) -> np.ndarray:
         """Variance (x bins) of the model's error on the transient of the played period.
 
         The period started where the model's state said, not on the table's periodic orbit: x
@@ -343,8 +344,8 @@ class IterativeLearningController:
         at 7 Hz from the first period alone (sd 0.24) and rung for 10 periods.
         """
         lifted, band, rows = self.lifted, self._row_band, self.lifted.rows
-        transient = (lifted.virtual_flow(played_coefficients, self.start_state)
-                     - lifted.virtual_flow(played_coefficients))
+        # played_virtual: the table played from the model's start state (update() has it)
+        transient = played_virtual - lifted.virtual_flow(played_coefficients)
         spectrum = np.fft.rfft(lifted.filtered(transient)[rows])[:band]
         return self.law.ratio_prior_variance * np.abs(spectrum) ** 2
 
@@ -439,7 +440,7 @@ class IterativeLearningController:
         if self.periods_seen >= self.settings.skip_periods:
             missed_x, table_x = self._prediction_error(missed, expected, predicted_virtual)
             self.law.observe_table(missed_x, table_x, self.model_check.variance(noise)
-                                   + self._transient_uncertainty(played_coefficients))
+                                   + self._transient_uncertainty(played_coefficients, predicted_virtual))
             step = self._learning_step(expected, error, noise)
             self.coefficients = np.clip(self.coefficients + step, lifted.lower, lifted.upper)
             self.periods_learned += 1
